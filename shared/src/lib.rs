@@ -4,3 +4,9 @@
 //! (trajectory, friction, disturbance) and the ABI v1 sample types.
 
 pub mod abi;
+pub mod dynamics;
+pub mod kinematics;
+pub mod params;
+
+pub use dynamics::{Model, ModelData};
+pub use params::RobotParams;
