@@ -107,7 +107,11 @@ impl ModelData {
 impl Model {
     /// The model of a robot with the given (already validated) parameters.
     pub fn new(params: &RobotParams) -> Self {
-        let l = [params.link1.length, params.link2.length, params.link3.length];
+        let l = [
+            params.link1.length,
+            params.link2.length,
+            params.link3.length,
+        ];
         let a = (params.mount[0].powi(2) + params.mount[1].powi(2)).sqrt();
         let links = params.links();
         Self {
@@ -470,7 +474,9 @@ mod tests {
         let mut kc: f64 = 0.0;
         let mut seed = 12345u64;
         let mut rnd = || {
-            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
             ((seed >> 11) as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
         };
         for _ in 0..2000 {
@@ -515,10 +521,18 @@ mod tests {
     }
 
     /// RK4 of zero-torque free motion; returns the final state.
-    fn free_motion(model: &Model, q0: Vector6<f64>, qd0: Vector6<f64>, dt: f64, steps: usize) -> (Vector6<f64>, Vector6<f64>) {
+    fn free_motion(
+        model: &Model,
+        q0: Vector6<f64>,
+        qd0: Vector6<f64>,
+        dt: f64,
+        steps: usize,
+    ) -> (Vector6<f64>, Vector6<f64>) {
         let mut d = ModelData::new();
         let mut f = |q: &Vector6<f64>, qd: &Vector6<f64>| {
-            model.forward_dynamics(q, qd, &Vector6::zeros(), &mut d).unwrap()
+            model
+                .forward_dynamics(q, qd, &Vector6::zeros(), &mut d)
+                .unwrap()
         };
         let (mut q, mut qd) = (q0, qd0);
         for _ in 0..steps {
@@ -547,10 +561,16 @@ mod tests {
             assert!((e1 - e0).abs() < 1e-8 * e0, "energy {e0} -> {e1}");
             let p0 = model.linear_momentum(&q0, &qd0);
             let p1 = model.linear_momentum(&q, &qd);
-            assert!((p1 - p0).norm() < 1e-8 * (1.0 + p0.norm()), "momentum {p0} -> {p1}");
+            assert!(
+                (p1 - p0).norm() < 1e-8 * (1.0 + p0.norm()),
+                "momentum {p0} -> {p1}"
+            );
             let h0 = model.angular_momentum(&q0, &qd0);
             let h1 = model.angular_momentum(&q, &qd);
-            assert!((h1 - h0).abs() < 1e-8 * (1.0 + h0.abs()), "angular momentum {h0} -> {h1}");
+            assert!(
+                (h1 - h0).abs() < 1e-8 * (1.0 + h0.abs()),
+                "angular momentum {h0} -> {h1}"
+            );
             // The motion really happened (the test would be vacuous otherwise).
             assert!((q - q0).norm() > 1.0);
         }

@@ -121,7 +121,11 @@ mod tests {
         let zd = j * Vector3::from(q1dot);
         let h = 1e-6;
         let step = |s: f64| {
-            let q = [q1[0] + s * q1dot[0], q1[1] + s * q1dot[1], q1[2] + s * q1dot[2]];
+            let q = [
+                q1[0] + s * q1dot[0],
+                q1[1] + s * q1dot[1],
+                q1[2] + s * q1dot[2],
+            ];
             let e = [eta[0] + s * zd[1], eta[1] + s * zd[3], eta[2] + s * zd[5]];
             wheel_points(&w, &q, &e)
         };

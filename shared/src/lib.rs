@@ -7,6 +7,7 @@ pub mod abi;
 pub mod dynamics;
 pub mod kinematics;
 pub mod params;
+pub mod scenario;
 
 pub use dynamics::{Model, ModelData};
 pub use params::RobotParams;

@@ -402,7 +402,11 @@ mod tests {
 
         let mut p = RobotParams::nominal();
         p.link1.inertia = 0.05; // below m l²/4
-        assert!(p.validate().unwrap_err().to_string().contains("link1.inertia"));
+        assert!(p
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("link1.inertia"));
 
         let text = toml::to_string(&RobotParams::nominal())
             .unwrap()

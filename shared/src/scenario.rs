@@ -1,0 +1,926 @@
+//! Scenarios as data (Section IV is one instance): initial state, desired
+//! trajectory, controller gains, plant parameters, unmodeled friction `Δ2`
+//! and disturbance `d2`. Loaded from TOML (`config/paper.toml` is Section IV
+//! exactly) and validated at load; errors name the file, the field and the
+//! valid range.
+//!
+//! Both processes read the same file: the plant uses `[initial]` and
+//! `[plant]`, the controller `[trajectory]` and `[controller]`.
+
+use crate::params::{ParamsError, RobotParams};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// One axis of the desired trajectory: `offset + amplitude · sin(omega·t + phase)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sinusoid {
+    /// Amplitude [m or rad] (default 0); finite.
+    #[serde(default)]
+    pub amplitude: f64,
+    /// Angular frequency [rad/s] (default 0); finite.
+    #[serde(default)]
+    pub omega: f64,
+    /// Phase [rad] (default 0); finite. `cos` is `phase = π/2`.
+    #[serde(default)]
+    pub phase: f64,
+    /// Offset [m or rad] (default 0); finite.
+    #[serde(default)]
+    pub offset: f64,
+}
+
+impl Sinusoid {
+    /// `amplitude · sin(omega·t + phase)` (no offset, no phase).
+    pub const fn sine(amplitude: f64, omega: f64) -> Self {
+        Self {
+            amplitude,
+            omega,
+            phase: 0.0,
+            offset: 0.0,
+        }
+    }
+
+    /// Value, first and second time derivative at `t` [s].
+    #[inline]
+    pub fn eval(&self, t: f64) -> (f64, f64, f64) {
+        let (s, c) = (self.omega * t + self.phase).sin_cos();
+        (
+            self.offset + self.amplitude * s,
+            self.amplitude * self.omega * c,
+            -self.amplitude * self.omega * self.omega * s,
+        )
+    }
+}
+
+/// Desired trajectory `q_d(t)`, one sinusoid per coordinate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Trajectory {
+    /// `x_d` [m].
+    pub x: Sinusoid,
+    /// `y_d` [m].
+    pub y: Sinusoid,
+    /// `θb_d` [rad].
+    pub theta_b: Sinusoid,
+    /// `θ1_d` [rad].
+    pub theta1: Sinusoid,
+    /// `θ2_d` [rad].
+    pub theta2: Sinusoid,
+    /// `θ3_d` [rad].
+    pub theta3: Sinusoid,
+}
+
+/// Desired position, velocity and acceleration of all six coordinates.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Desired {
+    /// `q_d`.
+    pub q: [f64; 6],
+    /// `q̇_d`.
+    pub qd: [f64; 6],
+    /// `q̈_d`.
+    pub qdd: [f64; 6],
+}
+
+impl Trajectory {
+    /// Section IV: `[10 sin 0.1t, 8 cos 0.05t, sin 0.1t, 3 sin 0.1t, 2 sin 0.1t, sin 0.1t]`.
+    pub const fn paper() -> Self {
+        Self {
+            x: Sinusoid::sine(10.0, 0.1),
+            y: Sinusoid {
+                amplitude: 8.0,
+                omega: 0.05,
+                phase: core::f64::consts::FRAC_PI_2,
+                offset: 0.0,
+            },
+            theta_b: Sinusoid::sine(1.0, 0.1),
+            theta1: Sinusoid::sine(3.0, 0.1),
+            theta2: Sinusoid::sine(2.0, 0.1),
+            theta3: Sinusoid::sine(1.0, 0.1),
+        }
+    }
+
+    /// The axes in `q` order.
+    pub fn axes(&self) -> [&Sinusoid; 6] {
+        [
+            &self.x,
+            &self.y,
+            &self.theta_b,
+            &self.theta1,
+            &self.theta2,
+            &self.theta3,
+        ]
+    }
+
+    /// `q_d(t)`, `q̇_d(t)`, `q̈_d(t)`. Real-time safe: no allocation.
+    pub fn eval(&self, t: f64) -> Desired {
+        let mut d = Desired::default();
+        for (i, a) in self.axes().iter().enumerate() {
+            let (p, v, acc) = a.eval(t);
+            d.q[i] = p;
+            d.qd[i] = v;
+            d.qdd[i] = acc;
+        }
+        d
+    }
+}
+
+/// Unmodeled arm friction `Δ2(q̇)` of Section IV:
+/// `Δ2_i = scale · gain_i · sgn(θ̇_i) · (offset_i + exp(−|θ̇_i|))` [N·m].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmFriction {
+    /// Overall factor (paper: 5); finite, ≥ 0. 0 disables friction.
+    pub scale: f64,
+    /// Per-joint factor (paper: 0.5, 0.3, 0.2); finite, ≥ 0.
+    pub gain: [f64; 3],
+    /// Per-joint Coulomb offset (paper: 0.5, 0.3, 0.2); finite, ≥ 0.
+    pub offset: [f64; 3],
+}
+
+impl ArmFriction {
+    /// Section IV.
+    pub const fn paper() -> Self {
+        Self {
+            scale: 5.0,
+            gain: [0.5, 0.3, 0.2],
+            offset: [0.5, 0.3, 0.2],
+        }
+    }
+
+    /// No friction.
+    pub const fn none() -> Self {
+        Self {
+            scale: 0.0,
+            gain: [0.0; 3],
+            offset: [0.0; 3],
+        }
+    }
+
+    /// `Δ2(θ̇)` [N·m]; `sgn(0) = 0`.
+    #[inline]
+    pub fn torque(&self, arm_rates: &[f64; 3]) -> [f64; 3] {
+        core::array::from_fn(|i| {
+            let w = arm_rates[i];
+            let sgn = if w > 0.0 {
+                1.0
+            } else if w < 0.0 {
+                -1.0
+            } else {
+                0.0
+            };
+            self.scale * self.gain[i] * sgn * (self.offset[i] + (-w.abs()).exp())
+        })
+    }
+}
+
+/// External arm disturbance `d2(t) = amplitude · sin(omega·t + phase)` [N·m].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Disturbance {
+    /// Per-joint amplitude [N·m] (paper: 3, 2, 1); finite.
+    pub amplitude: [f64; 3],
+    /// Angular frequency [rad/s] (paper: 1); finite.
+    pub omega: f64,
+    /// Phase [rad] (default 0); finite.
+    #[serde(default)]
+    pub phase: f64,
+}
+
+impl Disturbance {
+    /// Section IV: `[3, 2, 1] sin t`.
+    pub const fn paper() -> Self {
+        Self {
+            amplitude: [3.0, 2.0, 1.0],
+            omega: 1.0,
+            phase: 0.0,
+        }
+    }
+
+    /// No disturbance.
+    pub const fn none() -> Self {
+        Self {
+            amplitude: [0.0; 3],
+            omega: 0.0,
+            phase: 0.0,
+        }
+    }
+
+    /// `d2(t)` [N·m].
+    #[inline]
+    pub fn torque(&self, t: f64) -> [f64; 3] {
+        let s = (self.omega * t + self.phase).sin();
+        [
+            self.amplitude[0] * s,
+            self.amplitude[1] * s,
+            self.amplitude[2] * s,
+        ]
+    }
+}
+
+/// Robot parameters in a scenario: a preset name (`"nominal"`, `"actual"`)
+/// or a full table.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum ParamsSpec {
+    /// `"nominal"` (TABLE I NV) or `"actual"` (TABLE I AV).
+    Preset(String),
+    /// A full parameter table.
+    Table(Box<RobotParams>),
+}
+
+impl ParamsSpec {
+    /// The parameters, validated; `field` names the key in errors.
+    pub fn resolve(&self, field: &str) -> Result<RobotParams, ScenarioError> {
+        match self {
+            Self::Preset(name) => RobotParams::preset(name).ok_or_else(|| {
+                ScenarioError::invalid(
+                    field,
+                    format!("'{name}' is not a preset: use \"nominal\", \"actual\" or a table"),
+                )
+            }),
+            Self::Table(p) => {
+                p.validate().map_err(|e| match e {
+                    ParamsError::Invalid {
+                        field: f,
+                        value,
+                        expected,
+                        ..
+                    } => ScenarioError::invalid(
+                        &format!("{field}.{f}"),
+                        format!("= {value} {expected}"),
+                    ),
+                    other => ScenarioError::invalid(field, other.to_string()),
+                })?;
+                Ok(**p)
+            }
+        }
+    }
+}
+
+/// A gain matrix in a config file: a scalar `k` (= `k·I`), a diagonal
+/// `[k1, …, kn]`, or a full `n×n` matrix `[[…], …]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum GainSpec {
+    /// `k·I`.
+    Scalar(f64),
+    /// `diag(k1, …, kn)`.
+    Diagonal(Vec<f64>),
+    /// Full matrix, row major.
+    Full(Vec<Vec<f64>>),
+}
+
+impl GainSpec {
+    /// The `N×N` matrix, checked symmetric positive definite; `field` names
+    /// the key in errors.
+    pub fn to_matrix<const N: usize>(
+        &self,
+        field: &str,
+    ) -> Result<nalgebra::SMatrix<f64, N, N>, ScenarioError> {
+        let mut m = nalgebra::SMatrix::<f64, N, N>::zeros();
+        match self {
+            Self::Scalar(k) => {
+                for i in 0..N {
+                    m[(i, i)] = *k;
+                }
+            }
+            Self::Diagonal(v) => {
+                if v.len() != N {
+                    return Err(ScenarioError::invalid(
+                        field,
+                        format!(
+                            "has {} entries; expected {N} (diagonal), a scalar, or {N}×{N}",
+                            v.len()
+                        ),
+                    ));
+                }
+                for i in 0..N {
+                    m[(i, i)] = v[i];
+                }
+            }
+            Self::Full(rows) => {
+                if rows.len() != N || rows.iter().any(|r| r.len() != N) {
+                    return Err(ScenarioError::invalid(
+                        field,
+                        format!("must be {N}×{N}, a diagonal of {N}, or a scalar"),
+                    ));
+                }
+                for i in 0..N {
+                    for j in 0..N {
+                        m[(i, j)] = rows[i][j];
+                    }
+                }
+            }
+        }
+        if m.iter().any(|v| !v.is_finite()) {
+            return Err(ScenarioError::invalid(field, "must be finite".into()));
+        }
+        if (m - m.transpose()).abs().max() > 1e-12 * (1.0 + m.abs().max()) {
+            return Err(ScenarioError::invalid(field, "must be symmetric".into()));
+        }
+        if m.cholesky().is_none() {
+            return Err(ScenarioError::invalid(
+                field,
+                "must be positive definite".into(),
+            ));
+        }
+        Ok(m)
+    }
+}
+
+/// Initial state of the simulated robot.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InitialState {
+    /// `q(0)` (paper: `[2, 2, 0.5, 1, 1, 1]`); finite.
+    pub q: [f64; 6],
+    /// `q̇(0)` (default 0); finite.
+    #[serde(default)]
+    pub qd: [f64; 6],
+    /// Steering angles `η(0)` [rad] (default 0); finite.
+    #[serde(default)]
+    pub eta: [f64; 3],
+}
+
+/// Radial-basis-function network of the compensator (eqs. 17–26).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RbfSpec {
+    /// Hidden nodes `n` (default 7); 1..=1024.
+    #[serde(default = "RbfSpec::default_nodes")]
+    pub nodes: usize,
+    /// Input normalisation: `z̃ = z / input_scale` for `z = [q2, q̇2, q̈2]`
+    /// (default `[3,3,3, 1,1,1, 1,1,1]`, rad, rad/s, rad/s²); finite, > 0.
+    #[serde(default = "RbfSpec::default_scale")]
+    pub input_scale: [f64; 9],
+    /// Centres `c_j` evenly spaced on `[−centre_span, centre_span]` along
+    /// every normalised input axis (default 1); finite, ≥ 0.
+    #[serde(default = "RbfSpec::default_span")]
+    pub centre_span: f64,
+    /// Width `σ` of every Gaussian, normalised units (default 2); finite, > 0.
+    #[serde(default = "RbfSpec::default_width")]
+    pub width: f64,
+    /// Learning rate `Λ⁻¹ = gamma·I` (default 300); finite, > 0.
+    #[serde(default = "RbfSpec::default_gamma")]
+    pub gamma: f64,
+    /// σ-modification leak `Ŵ̇ = … − sigma_mod·Ŵ` [1/s] (default 0 = the paper's law); finite, ≥ 0.
+    #[serde(default)]
+    pub sigma_mod: f64,
+    /// Weight-norm projection radius `‖Ŵ‖_F ≤ w_max` (Assumption 2); 0 = off (default); finite, ≥ 0.
+    #[serde(default)]
+    pub w_max: f64,
+    /// Cut-off of the first-order filter on the `q̈2` difference estimate [Hz] (default 30); finite, > 0.
+    #[serde(default = "RbfSpec::default_accel_filter")]
+    pub accel_filter_hz: f64,
+}
+
+impl RbfSpec {
+    fn default_nodes() -> usize {
+        7
+    }
+    fn default_scale() -> [f64; 9] {
+        [3.0, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+    }
+    fn default_span() -> f64 {
+        1.0
+    }
+    fn default_width() -> f64 {
+        2.0
+    }
+    fn default_gamma() -> f64 {
+        300.0
+    }
+    fn default_accel_filter() -> f64 {
+        30.0
+    }
+}
+
+impl Default for RbfSpec {
+    fn default() -> Self {
+        Self {
+            nodes: Self::default_nodes(),
+            input_scale: Self::default_scale(),
+            centre_span: Self::default_span(),
+            width: Self::default_width(),
+            gamma: Self::default_gamma(),
+            sigma_mod: 0.0,
+            w_max: 0.0,
+            accel_filter_hz: Self::default_accel_filter(),
+        }
+    }
+}
+
+/// Which arm law the controller runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ControllerKind {
+    /// Adaptive hybrid controller: CTC + RBFNN compensation (eq. 16).
+    #[default]
+    Ahc,
+    /// Computed-torque baseline (eq. 14), no compensation.
+    Ctc,
+}
+
+impl ControllerKind {
+    /// `"ahc"` or `"ctc"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Ahc => "ahc",
+            Self::Ctc => "ctc",
+        }
+    }
+
+    /// Parses `ahc` / `ctc`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "ahc" | "AHC" => Some(Self::Ahc),
+            "ctc" | "CTC" => Some(Self::Ctc),
+            _ => None,
+        }
+    }
+}
+
+/// Controller section: gains of Section III and options beyond the paper.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSpec {
+    /// The controller's model parameters (default `"nominal"`, TABLE I NV).
+    #[serde(default = "ControllerSpec::default_model")]
+    pub model: ParamsSpec,
+    /// `kp1`, platform gain of eq. (10) (paper: 5); 3×3 symmetric positive definite.
+    pub kp1: GainSpec,
+    /// `kp2`, arm proportional gain of eq. (14) (paper: 19); 3×3 SPD.
+    pub kp2: GainSpec,
+    /// `kd2`, arm derivative gain of eq. (14) (paper: 8); 3×3 SPD.
+    pub kd2: GainSpec,
+    /// `Q` of the Riccati equation (31) (paper: 50); 6×6 SPD.
+    pub q: GainSpec,
+    /// The RBF network.
+    #[serde(default)]
+    pub rbf: RbfSpec,
+    /// Arm torque limit `|τ_i| ≤ torque_limit_i` [N·m]; 0 = off (default); finite, ≥ 0.
+    #[serde(default)]
+    pub torque_limit: [f64; 3],
+    /// Wheel-rate limit: `u1` scaled down uniformly so `max |ζ̇_i| ≤ wheel_rate_limit` [rad/s];
+    /// 0 = off (default); finite, ≥ 0.
+    #[serde(default)]
+    pub wheel_rate_limit: f64,
+}
+
+impl ControllerSpec {
+    fn default_model() -> ParamsSpec {
+        ParamsSpec::Preset("nominal".into())
+    }
+
+    /// Section IV gains.
+    pub fn paper() -> Self {
+        Self {
+            model: Self::default_model(),
+            kp1: GainSpec::Scalar(5.0),
+            kp2: GainSpec::Scalar(19.0),
+            kd2: GainSpec::Scalar(8.0),
+            q: GainSpec::Scalar(50.0),
+            rbf: RbfSpec::default(),
+            torque_limit: [0.0; 3],
+            wheel_rate_limit: 0.0,
+        }
+    }
+}
+
+/// How the simulated platform follows the wheel-rate command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ServoModel {
+    /// The platform rate jumps to `J0⁺ u1` when a command arrives (ideal
+    /// kinematic platform; the arm receives the matching impulse).
+    Ideal,
+    /// The platform rate follows `J0⁺ u1` through a first-order lag of
+    /// bandwidth `servo_bandwidth_hz` per axis.
+    FirstOrder,
+}
+
+/// Plant section: the simulated actual robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// Parameters of the simulated robot (default `"actual"`, TABLE I AV).
+    #[serde(default = "PlantSpec::default_params")]
+    pub params: ParamsSpec,
+    /// Unmodeled friction `Δ2`.
+    pub friction: ArmFriction,
+    /// External disturbance `d2`.
+    pub disturbance: Disturbance,
+    /// Platform servo model (default `first_order`).
+    #[serde(default = "PlantSpec::default_servo")]
+    pub servo: ServoModel,
+    /// Bandwidth of the first-order platform servo [Hz] (default 20); finite, 0.1..=1000.
+    #[serde(default = "PlantSpec::default_bandwidth")]
+    pub servo_bandwidth_hz: f64,
+    /// RK4 substeps within each command hold (default 10); 1..=1000.
+    #[serde(default = "PlantSpec::default_substeps")]
+    pub substeps: usize,
+}
+
+impl PlantSpec {
+    fn default_params() -> ParamsSpec {
+        ParamsSpec::Preset("actual".into())
+    }
+    fn default_servo() -> ServoModel {
+        ServoModel::FirstOrder
+    }
+    fn default_bandwidth() -> f64 {
+        20.0
+    }
+    fn default_substeps() -> usize {
+        10
+    }
+
+    /// Section IV plant.
+    pub fn paper() -> Self {
+        Self {
+            params: Self::default_params(),
+            friction: ArmFriction::paper(),
+            disturbance: Disturbance::paper(),
+            servo: Self::default_servo(),
+            servo_bandwidth_hz: Self::default_bandwidth(),
+            substeps: Self::default_substeps(),
+        }
+    }
+}
+
+/// A complete scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Name used in reports.
+    pub name: String,
+    /// Control period [s] (default 0.001); finite, 1e-5..=0.1.
+    #[serde(default = "Scenario::default_period")]
+    pub period_s: f64,
+    /// Default run length [s] (default 30); finite, > 0.
+    #[serde(default = "Scenario::default_duration")]
+    pub duration_s: f64,
+    /// Start of the window for the tracking statistics [s] (default 10); finite, ≥ 0.
+    #[serde(default = "Scenario::default_settle")]
+    pub settle_s: f64,
+    /// Initial state of the plant.
+    pub initial: InitialState,
+    /// Desired trajectory.
+    pub trajectory: Trajectory,
+    /// Controller gains and options.
+    pub controller: ControllerSpec,
+    /// The simulated robot.
+    pub plant: PlantSpec,
+}
+
+impl Scenario {
+    fn default_period() -> f64 {
+        0.001
+    }
+    fn default_duration() -> f64 {
+        30.0
+    }
+    fn default_settle() -> f64 {
+        10.0
+    }
+
+    /// Section IV exactly (`config/paper.toml` is the same, checked by a test).
+    pub fn paper() -> Self {
+        Self {
+            name: "paper".into(),
+            period_s: Self::default_period(),
+            duration_s: Self::default_duration(),
+            settle_s: Self::default_settle(),
+            initial: InitialState {
+                q: [2.0, 2.0, 0.5, 1.0, 1.0, 1.0],
+                qd: [0.0; 6],
+                eta: [0.0; 3],
+            },
+            trajectory: Trajectory::paper(),
+            controller: ControllerSpec::paper(),
+            plant: PlantSpec::paper(),
+        }
+    }
+
+    /// `paper` (built in) or a TOML file.
+    pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
+        if name_or_path == "paper" {
+            return Ok(Self::paper());
+        }
+        Self::from_toml_file(Path::new(name_or_path))
+    }
+
+    /// Loads and validates a scenario file.
+    pub fn from_toml_file(path: &Path) -> Result<Self, ScenarioError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ScenarioError::new(&origin, "", format!("cannot read: {e}")))?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// Parses and validates scenario text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        let s: Self = toml::from_str(text)
+            .map_err(|e| ScenarioError::new(origin, "", e.to_string().trim().replace('\n', " ")))?;
+        s.validate().map_err(|e| e.with_origin(origin))?;
+        Ok(s)
+    }
+
+    /// Checks every field; the error names it and its valid range.
+    pub fn validate(&self) -> Result<(), ScenarioError> {
+        let finite = |field: &str, v: f64| -> Result<(), ScenarioError> {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(ScenarioError::invalid(
+                    field,
+                    format!("= {v} must be finite"),
+                ))
+            }
+        };
+        let range = |field: &str, v: f64, lo: f64, hi: f64, unit: &str| {
+            if v.is_finite() && v >= lo && v <= hi {
+                Ok(())
+            } else {
+                Err(ScenarioError::invalid(
+                    field,
+                    format!("= {v} must be in [{lo}, {hi}] {unit}"),
+                ))
+            }
+        };
+        range("period_s", self.period_s, 1e-5, 0.1, "s")?;
+        range("duration_s", self.duration_s, 1e-3, 1e7, "s")?;
+        range("settle_s", self.settle_s, 0.0, 1e7, "s")?;
+        for (i, v) in self.initial.q.iter().enumerate() {
+            finite(&format!("initial.q[{i}]"), *v)?;
+        }
+        for (i, v) in self.initial.qd.iter().enumerate() {
+            finite(&format!("initial.qd[{i}]"), *v)?;
+        }
+        for (i, v) in self.initial.eta.iter().enumerate() {
+            finite(&format!("initial.eta[{i}]"), *v)?;
+        }
+        let names = ["x", "y", "theta_b", "theta1", "theta2", "theta3"];
+        for (name, a) in names.iter().zip(self.trajectory.axes()) {
+            finite(&format!("trajectory.{name}.amplitude"), a.amplitude)?;
+            finite(&format!("trajectory.{name}.omega"), a.omega)?;
+            finite(&format!("trajectory.{name}.phase"), a.phase)?;
+            finite(&format!("trajectory.{name}.offset"), a.offset)?;
+        }
+        let c = &self.controller;
+        c.model.resolve("controller.model")?;
+        c.kp1.to_matrix::<3>("controller.kp1")?;
+        c.kp2.to_matrix::<3>("controller.kp2")?;
+        c.kd2.to_matrix::<3>("controller.kd2")?;
+        c.q.to_matrix::<6>("controller.q")?;
+        let r = &c.rbf;
+        if r.nodes == 0 || r.nodes > 1024 {
+            return Err(ScenarioError::invalid(
+                "controller.rbf.nodes",
+                format!("= {} must be in [1, 1024]", r.nodes),
+            ));
+        }
+        for (i, v) in r.input_scale.iter().enumerate() {
+            range(
+                &format!("controller.rbf.input_scale[{i}]"),
+                *v,
+                1e-9,
+                1e9,
+                "",
+            )?;
+        }
+        range("controller.rbf.centre_span", r.centre_span, 0.0, 1e6, "")?;
+        range("controller.rbf.width", r.width, 1e-6, 1e6, "")?;
+        range("controller.rbf.gamma", r.gamma, 1e-12, 1e9, "")?;
+        range("controller.rbf.sigma_mod", r.sigma_mod, 0.0, 1e6, "1/s")?;
+        range("controller.rbf.w_max", r.w_max, 0.0, 1e12, "")?;
+        range(
+            "controller.rbf.accel_filter_hz",
+            r.accel_filter_hz,
+            1e-3,
+            0.5 / self.period_s,
+            "Hz (up to the Nyquist rate 1/(2·period_s))",
+        )?;
+        for (i, v) in c.torque_limit.iter().enumerate() {
+            range(
+                &format!("controller.torque_limit[{i}]"),
+                *v,
+                0.0,
+                1e9,
+                "N·m",
+            )?;
+        }
+        range(
+            "controller.wheel_rate_limit",
+            c.wheel_rate_limit,
+            0.0,
+            1e9,
+            "rad/s",
+        )?;
+        let p = &self.plant;
+        p.params.resolve("plant.params")?;
+        range("plant.friction.scale", p.friction.scale, 0.0, 1e6, "")?;
+        for i in 0..3 {
+            range(
+                &format!("plant.friction.gain[{i}]"),
+                p.friction.gain[i],
+                0.0,
+                1e6,
+                "",
+            )?;
+            range(
+                &format!("plant.friction.offset[{i}]"),
+                p.friction.offset[i],
+                0.0,
+                1e6,
+                "",
+            )?;
+            finite(
+                &format!("plant.disturbance.amplitude[{i}]"),
+                p.disturbance.amplitude[i],
+            )?;
+        }
+        finite("plant.disturbance.omega", p.disturbance.omega)?;
+        finite("plant.disturbance.phase", p.disturbance.phase)?;
+        range(
+            "plant.servo_bandwidth_hz",
+            p.servo_bandwidth_hz,
+            0.1,
+            1000.0,
+            "Hz",
+        )?;
+        if p.substeps == 0 || p.substeps > 1000 {
+            return Err(ScenarioError::invalid(
+                "plant.substeps",
+                format!("= {} must be in [1, 1000]", p.substeps),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A scenario that could not be loaded: where and why.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    /// File name (empty when built in code).
+    pub origin: String,
+    /// Dotted field path (empty for parse and I/O errors).
+    pub field: String,
+    /// What is wrong and the valid range.
+    pub message: String,
+}
+
+impl ScenarioError {
+    fn new(origin: &str, field: &str, message: String) -> Self {
+        Self {
+            origin: origin.into(),
+            field: field.into(),
+            message,
+        }
+    }
+
+    /// An invalid field.
+    pub fn invalid(field: &str, message: String) -> Self {
+        Self::new("", field, message)
+    }
+
+    /// The same error attributed to `origin`.
+    pub fn with_origin(mut self, origin: &str) -> Self {
+        self.origin = origin.into();
+        self
+    }
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if !self.origin.is_empty() {
+            write!(f, "{}: ", self.origin)?;
+        }
+        if !self.field.is_empty() {
+            write!(f, "{} ", self.field)?;
+        }
+        write!(f, "{}", self.message)
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trajectory_derivatives_match_finite_differences() {
+        let tr = Trajectory::paper();
+        let h = 1e-5;
+        for t in [0.0, 1.3, 17.0, 55.5] {
+            let d = tr.eval(t);
+            let (p, m) = (tr.eval(t + h), tr.eval(t - h));
+            for i in 0..6 {
+                assert!(((p.q[i] - m.q[i]) / (2.0 * h) - d.qd[i]).abs() < 1e-6);
+                assert!(((p.qd[i] - m.qd[i]) / (2.0 * h) - d.qdd[i]).abs() < 1e-6);
+            }
+        }
+        // y_d = 8 cos(0.05 t).
+        let d = tr.eval(3.0);
+        assert!((d.q[1] - 8.0 * (0.05f64 * 3.0).cos()).abs() < 1e-12);
+        assert!((d.q[3] - 3.0 * (0.3f64).sin()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn friction_and_disturbance_are_section_iv() {
+        let f = ArmFriction::paper();
+        let tq = f.torque(&[1.0, -2.0, 0.0]);
+        assert!((tq[0] - 5.0 * 0.5 * (0.5 + (-1.0f64).exp())).abs() < 1e-12);
+        assert!((tq[1] + 5.0 * 0.3 * (0.3 + (-2.0f64).exp())).abs() < 1e-12);
+        assert_eq!(tq[2], 0.0);
+        let d = Disturbance::paper().torque(0.5);
+        assert!((d[0] - 3.0 * 0.5f64.sin()).abs() < 1e-12);
+        assert!((d[2] - 0.5f64.sin()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn gain_specs_accept_scalar_diagonal_full_and_reject_bad_ones() {
+        let m = GainSpec::Scalar(5.0).to_matrix::<3>("kp1").unwrap();
+        assert_eq!(m, nalgebra::Matrix3::identity() * 5.0);
+        let m = GainSpec::Diagonal(vec![1.0, 2.0, 3.0])
+            .to_matrix::<3>("kp1")
+            .unwrap();
+        assert_eq!(m[(2, 2)], 3.0);
+        let full = GainSpec::Full(vec![
+            vec![2.0, 1.0, 0.0],
+            vec![1.0, 2.0, 0.0],
+            vec![0.0, 0.0, 1.0],
+        ]);
+        assert!(full.to_matrix::<3>("kp1").is_ok());
+        let e = GainSpec::Scalar(-1.0)
+            .to_matrix::<3>("controller.kp2")
+            .unwrap_err();
+        assert!(
+            e.to_string().contains("controller.kp2") && e.to_string().contains("positive definite")
+        );
+        let e = GainSpec::Diagonal(vec![1.0, 2.0])
+            .to_matrix::<3>("kd2")
+            .unwrap_err();
+        assert!(e.to_string().contains("expected 3"));
+        let asym = GainSpec::Full(vec![
+            vec![2.0, 1.0, 0.0],
+            vec![0.0, 2.0, 0.0],
+            vec![0.0, 0.0, 1.0],
+        ]);
+        assert!(asym
+            .to_matrix::<3>("x")
+            .unwrap_err()
+            .to_string()
+            .contains("symmetric"));
+    }
+
+    #[test]
+    fn paper_scenario_validates_and_bad_fields_are_named() {
+        Scenario::paper().validate().unwrap();
+        let mut s = Scenario::paper();
+        s.plant.substeps = 0;
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plant.substeps"));
+        let mut s = Scenario::paper();
+        s.controller.rbf.width = -1.0;
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("controller.rbf.width"));
+        let mut s = Scenario::paper();
+        s.plant.params = ParamsSpec::Preset("heavy".into());
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("plant.params"));
+        let text = toml::to_string(&Scenario::paper()).unwrap();
+        let back = Scenario::from_toml_str(&text, "s.toml").unwrap();
+        assert_eq!(back, Scenario::paper());
+        let e = Scenario::from_toml_str(
+            &text.replace("period_s = 0.001", "period_s = -1.0"),
+            "s.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.starts_with("s.toml: period_s"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod file_tests {
+    use super::*;
+
+    #[test]
+    fn config_paper_toml_is_the_built_in_paper_scenario() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/paper.toml");
+        let s = Scenario::from_toml_file(&path).unwrap();
+        assert_eq!(s, Scenario::paper());
+    }
+}
