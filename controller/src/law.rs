@@ -1,0 +1,309 @@
+//! The adaptive hybrid controller of Section III and its CTC baseline.
+//!
+//! Per step, from the measured state and the desired trajectory at the
+//! state's time `t`:
+//!
+//! * Platform, eq. (10): `e1 = q1d − q1`, `v1 = q̇1d + kp1 e1`,
+//!   `u1 = J0(β, η) v1`. Its derivative `a1 = q̈1d + kp1 (q̇1d − q̇1)` is the
+//!   platform acceleration used in the coupling torque.
+//! * Arm, eq. (14) with the printed `q̇2d` read as `q̈2d`:
+//!   `τ0 = M22 (q̈2d + kd2 ė2 + kp2 e2) + [C q̇]arm + G2 + M21 a1`, where
+//!   `[C q̇]arm` (arm rows of `C(q, q̇) q̇` with all six measured rates)
+//!   already contains `C21 q̇1 + C22 q̇2`. Nominal model.
+//! * AHC only, eqs. (16), (26): `u2 = τ0 − M22 ρ̂`, `ρ̂ = Ŵ φ(z)`,
+//!   `z = [q2, q̇2, q̈2]` with `q̈2` a filtered difference of `q̇2`, and the
+//!   corrected learning law `Ŵ̇ = −Bᵀ P x φᵀ Λ⁻¹`, `x = [e2, ė2]`.
+//!
+//! [`ArmLaw::update`] is plain code: no clock, no I/O. Real-time safe: no
+//! allocation, no lock (checked by an allocation-counting test).
+
+use crate::rbf::{Rbf, INPUTS};
+use crate::riccati::{error_dynamics, solve_riccati, RiccatiError};
+use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
+use omm_shared::abi::{Command, PlantState, MODE_RUN};
+use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
+use omm_shared::kinematics::{steering_angles, wheel_jacobian};
+use omm_shared::scenario::{ControllerKind, ControllerSpec, Desired, ScenarioError, Trajectory};
+use std::fmt;
+
+/// Validated controller configuration (built from a scenario's `[controller]`).
+#[derive(Debug, Clone)]
+pub struct LawConfig {
+    /// AHC or CTC.
+    pub kind: ControllerKind,
+    /// The controller's (nominal) model.
+    pub model: Model,
+    /// Desired trajectory.
+    pub trajectory: Trajectory,
+    /// Platform gain `kp1`.
+    pub kp1: Matrix3<f64>,
+    /// Arm proportional gain `kp2`.
+    pub kp2: Matrix3<f64>,
+    /// Arm derivative gain `kd2`.
+    pub kd2: Matrix3<f64>,
+    /// Riccati weight `Q`.
+    pub q: Matrix6<f64>,
+    /// The full spec (RBF, limits).
+    pub spec: ControllerSpec,
+    /// Nominal control period [s] (learning step on the first cycle).
+    pub period_s: f64,
+    /// Learning-law sign: −1 corrected (default), +1 as printed in eq. (30).
+    pub learning_sign: f64,
+}
+
+/// Why a controller could not be configured.
+#[derive(Debug, Clone)]
+pub enum ConfigError {
+    /// A config field is invalid.
+    Field(ScenarioError),
+    /// Eq. (31) has no stabilising solution.
+    Riccati(RiccatiError),
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Field(e) => e.fmt(f),
+            Self::Riccati(e) => write!(f, "controller.kp2/kd2/q: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl From<ScenarioError> for ConfigError {
+    fn from(e: ScenarioError) -> Self {
+        Self::Field(e)
+    }
+}
+
+impl From<RiccatiError> for ConfigError {
+    fn from(e: RiccatiError) -> Self {
+        Self::Riccati(e)
+    }
+}
+
+impl LawConfig {
+    /// Validates `spec` and builds the configuration.
+    pub fn new(
+        kind: ControllerKind,
+        spec: &ControllerSpec,
+        trajectory: &Trajectory,
+        period_s: f64,
+    ) -> Result<Self, ConfigError> {
+        let params = spec.model.resolve("controller.model")?;
+        Ok(Self {
+            kind,
+            model: Model::new(&params),
+            trajectory: *trajectory,
+            kp1: spec.kp1.to_matrix::<3>("controller.kp1")?,
+            kp2: spec.kp2.to_matrix::<3>("controller.kp2")?,
+            kd2: spec.kd2.to_matrix::<3>("controller.kd2")?,
+            q: spec.q.to_matrix::<6>("controller.q")?,
+            spec: spec.clone(),
+            period_s,
+            learning_sign: -1.0,
+        })
+    }
+}
+
+/// Diagnostics of the last step (for logs, status and CSV).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Diagnostics {
+    /// `q_d − q` (all six).
+    pub error: [f64; 6],
+    /// Desired state used.
+    pub desired: Desired,
+    /// `ρ̂` (zero for CTC).
+    pub rho_hat: [f64; 3],
+    /// `‖Ŵ‖_F` (zero for CTC).
+    pub w_norm: f64,
+    /// `τ0`, the CTC part of the arm torque.
+    pub tau0: [f64; 3],
+    /// `a1`, the platform acceleration used in the coupling torque.
+    pub a1: [f64; 3],
+    /// `q̈2` estimate fed to the network.
+    pub qdd2_est: [f64; 3],
+}
+
+/// The controller: platform law (10) plus CTC (14), with the RBFNN
+/// compensator (16)–(26) when configured as AHC.
+#[derive(Debug, Clone)]
+pub struct ArmLaw {
+    cfg: LawConfig,
+    /// `Bᵀ P` (3×6).
+    btp: SMatrix<f64, 3, 6>,
+    /// Solution of eq. (31).
+    p: Matrix6<f64>,
+    rbf: Option<Rbf>,
+    data: ModelData,
+    prev_time: Option<f64>,
+    prev_qd2: Vector3<f64>,
+    qdd2_est: Vector3<f64>,
+    diag: Diagnostics,
+}
+
+impl ArmLaw {
+    /// Configures the law: solves eq. (31), allocates the network.
+    ///
+    /// Not real-time safe (allocates); call before the loop.
+    pub fn new(cfg: LawConfig) -> Result<Self, ConfigError> {
+        let (a, b) = error_dynamics(&cfg.kp2, &cfg.kd2);
+        let p = solve_riccati(&a, &b, &cfg.q)?;
+        let btp = b.transpose() * p;
+        let rbf = match cfg.kind {
+            ControllerKind::Ahc => Some(Rbf::new(&cfg.spec.rbf)),
+            ControllerKind::Ctc => None,
+        };
+        Ok(Self {
+            cfg,
+            btp,
+            p,
+            rbf,
+            data: ModelData::new(),
+            prev_time: None,
+            prev_qd2: Vector3::zeros(),
+            qdd2_est: Vector3::zeros(),
+            diag: Diagnostics::default(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LawConfig {
+        &self.cfg
+    }
+
+    /// `P` of eq. (31).
+    pub fn riccati_p(&self) -> &Matrix6<f64> {
+        &self.p
+    }
+
+    /// AHC or CTC.
+    pub fn kind(&self) -> ControllerKind {
+        self.cfg.kind
+    }
+
+    /// Diagnostics of the last [`ArmLaw::update`].
+    pub fn diagnostics(&self) -> &Diagnostics {
+        &self.diag
+    }
+
+    /// The network (AHC only).
+    pub fn rbf(&self) -> Option<&Rbf> {
+        self.rbf.as_ref()
+    }
+
+    /// Forgets the filter history (after a Hold, the next state may be far
+    /// from the last one); keeps the learned weights.
+    pub fn reset_history(&mut self) {
+        self.prev_time = None;
+        self.qdd2_est = Vector3::zeros();
+    }
+
+    /// One control step from `state` at trajectory time `t` [s] (the state's
+    /// `sim_time_ns`). Returns a `Run` command with `state_seq` set; the
+    /// caller fills `seq`, `stamp_ns` and `valid_until_ns`.
+    ///
+    /// Real-time safe: no allocation, no lock.
+    pub fn update(&mut self, state: &PlantState, t: f64) -> Command {
+        let q = Vector6::from(state.q);
+        let qd = Vector6::from(state.qd);
+        let des = self.cfg.trajectory.eval(t);
+        let qdes = Vector6::from(des.q);
+        let qd_des = Vector6::from(des.qd);
+        let qdd_des = Vector6::from(des.qdd);
+        let e = qdes - q;
+        let ed = qd_des - qd;
+
+        // Platform, eq. (10), and its derivative a1.
+        let e1 = e.fixed_rows::<3>(0).into_owned();
+        let v1 = qd_des.fixed_rows::<3>(0) + self.cfg.kp1 * e1;
+        let a1 = qdd_des.fixed_rows::<3>(0) + self.cfg.kp1 * ed.fixed_rows::<3>(0);
+        let eta = steering_angles(&state.wheel);
+        let j0 = wheel_jacobian(&self.cfg.model.params().wheels, q[2], &eta);
+        let mut u1 = j0 * v1;
+        let limit = self.cfg.spec.wheel_rate_limit;
+        if limit > 0.0 {
+            let peak = u1.amax();
+            if peak > limit {
+                u1 *= limit / peak;
+            }
+        }
+
+        // Arm, eq. (14) with q̈2d, and the coupling torque M21 a1.
+        self.cfg.model.compute(&q, &qd, &mut self.data);
+        let m22 = arm_block(&self.data.m);
+        let m21 = coupling_block(&self.data.m);
+        let e2 = e.fixed_rows::<3>(3).into_owned();
+        let ed2 = ed.fixed_rows::<3>(3).into_owned();
+        let bias_arm = self.data.bias.fixed_rows::<3>(3).into_owned();
+        let tau0 = m22 * (qdd_des.fixed_rows::<3>(3) + self.cfg.kd2 * ed2 + self.cfg.kp2 * e2)
+            + bias_arm
+            + m21 * a1;
+
+        // q̈2 estimate: first-order-filtered difference of the measured rates.
+        let qd2 = qd.fixed_rows::<3>(3).into_owned();
+        let dt = match self.prev_time {
+            Some(tp) => (t - tp).clamp(0.0, 10.0 * self.cfg.period_s),
+            None => 0.0,
+        };
+        if dt > 0.0 {
+            let raw = (qd2 - self.prev_qd2) / dt;
+            let tau = 1.0 / (2.0 * core::f64::consts::PI * self.cfg.spec.rbf.accel_filter_hz);
+            let alpha = dt / (tau + dt);
+            self.qdd2_est += alpha * (raw - self.qdd2_est);
+        }
+        self.prev_qd2 = qd2;
+        self.prev_time = Some(t);
+
+        // RBFNN compensation (AHC), eqs. (16), (25), (26), and learning.
+        let mut tau = tau0;
+        let mut rho = Vector3::zeros();
+        let mut w_norm = 0.0;
+        if let Some(rbf) = self.rbf.as_mut() {
+            let mut z = [0.0; INPUTS];
+            for i in 0..3 {
+                z[i] = q[3 + i];
+                z[3 + i] = qd[3 + i];
+                z[6 + i] = self.qdd2_est[i];
+            }
+            rho = rbf.output(&z);
+            tau -= m22 * rho;
+            let mut x = Vector6::zeros();
+            x.fixed_rows_mut::<3>(0).copy_from(&e2);
+            x.fixed_rows_mut::<3>(3).copy_from(&ed2);
+            let s = self.btp * x;
+            let step = if dt > 0.0 { dt } else { self.cfg.period_s };
+            rbf.learn(&s, step, self.cfg.learning_sign);
+            w_norm = rbf.weight_norm();
+        }
+
+        // Optional actuator limits.
+        for i in 0..3 {
+            let lim = self.cfg.spec.torque_limit[i];
+            if lim > 0.0 {
+                tau[i] = tau[i].clamp(-lim, lim);
+            }
+        }
+
+        self.diag = Diagnostics {
+            error: e.into(),
+            desired: des,
+            rho_hat: rho.into(),
+            w_norm,
+            tau0: tau0.into(),
+            a1: a1.into(),
+            qdd2_est: self.qdd2_est.into(),
+        };
+        Command {
+            seq: 0,
+            state_seq: state.seq,
+            stamp_ns: 0,
+            valid_until_ns: 0,
+            wheel_rate: u1.into(),
+            arm_torque: tau.into(),
+            mode: MODE_RUN,
+            _pad: 0,
+        }
+    }
+}

@@ -1,0 +1,213 @@
+//! The RBF network of Section III.B.2, eqs. (17)–(25), and its learning law.
+//!
+//! Input `z = [q2, q̇2, q̈2]` (9 values), normalised per component,
+//! `z̃_k = z_k / s_k`. Hidden node `j`: `φ_j = exp(−‖z̃ − c_j‖² / (2 σ²))`
+//! (eq. 19 with the vector `z` in place of eq. (18)'s misprinted sum).
+//! Output `ρ̂ = Ŵ φ` (eq. 25), `Ŵ` is `3 × n`.
+//!
+//! Learning law, sign corrected (DESIGN.md section 6): with
+//! `x = [e2, ė2]` and `ẋ = A x + B (ρ̂ − ρ)`, the Lyapunov function (32)
+//! decreases for `Ŵ̇ = −Bᵀ P x φᵀ Λ⁻¹`; here `Λ⁻¹ = γ I`. Optional, off by
+//! default: σ-modification (`− σ_m Ŵ`) and projection onto `‖Ŵ‖_F ≤ w_max`
+//! (Assumption 2).
+//!
+//! Storage: every buffer is allocated once in [`Rbf::new`] (the node count is
+//! a configuration value) and never resized: [`Rbf::output`] and
+//! [`Rbf::learn`] are real-time safe (no allocation, no lock).
+
+use nalgebra::Vector3;
+use omm_shared::scenario::RbfSpec;
+
+/// Input dimension: `q2, q̇2, q̈2`.
+pub const INPUTS: usize = 9;
+
+/// The network and its weights.
+#[derive(Debug, Clone)]
+pub struct Rbf {
+    centres: Box<[[f64; INPUTS]]>,
+    inv_scale: [f64; INPUTS],
+    inv_two_sigma_sq: f64,
+    gamma: f64,
+    sigma_mod: f64,
+    w_max: f64,
+    /// `Ŵ` stored node-major: `w[j]` is column `j` (3 outputs).
+    w: Box<[[f64; 3]]>,
+    /// `φ` of the last [`Rbf::output`] call.
+    phi: Box<[f64]>,
+}
+
+impl Rbf {
+    /// Builds the network of `spec` with zero weights (`Ŵ(0) = 0`, Section IV).
+    /// Centres: `c_j = (−span + 2·span·j/(n−1)) · [1, …, 1]` in normalised
+    /// units (one node at the origin when `n = 1`).
+    ///
+    /// Not real-time safe: allocates the buffers.
+    pub fn new(spec: &RbfSpec) -> Self {
+        let n = spec.nodes.max(1);
+        let centres = (0..n)
+            .map(|j| {
+                let v = if n == 1 {
+                    0.0
+                } else {
+                    -spec.centre_span + 2.0 * spec.centre_span * j as f64 / (n - 1) as f64
+                };
+                [v; INPUTS]
+            })
+            .collect::<Vec<_>>()
+            .into_boxed_slice();
+        Self {
+            centres,
+            inv_scale: core::array::from_fn(|k| 1.0 / spec.input_scale[k]),
+            inv_two_sigma_sq: 1.0 / (2.0 * spec.width * spec.width),
+            gamma: spec.gamma,
+            sigma_mod: spec.sigma_mod,
+            w_max: spec.w_max,
+            w: vec![[0.0; 3]; n].into_boxed_slice(),
+            phi: vec![0.0; n].into_boxed_slice(),
+        }
+    }
+
+    /// Node count `n`.
+    pub fn nodes(&self) -> usize {
+        self.w.len()
+    }
+
+    /// `φ(z)` into the internal buffer and `ρ̂ = Ŵ φ`, eqs. (19), (25).
+    ///
+    /// Real-time safe: no allocation, no lock.
+    pub fn output(&mut self, z: &[f64; INPUTS]) -> Vector3<f64> {
+        let mut zn = [0.0; INPUTS];
+        for k in 0..INPUTS {
+            zn[k] = z[k] * self.inv_scale[k];
+        }
+        let mut y = Vector3::zeros();
+        for (j, c) in self.centres.iter().enumerate() {
+            let mut d2 = 0.0;
+            for k in 0..INPUTS {
+                let d = zn[k] - c[k];
+                d2 += d * d;
+            }
+            let phi = (-d2 * self.inv_two_sigma_sq).exp();
+            self.phi[j] = phi;
+            let w = &self.w[j];
+            y[0] += w[0] * phi;
+            y[1] += w[1] * phi;
+            y[2] += w[2] * phi;
+        }
+        y
+    }
+
+    /// One explicit-Euler step of the learning law over `dt` [s], with
+    /// `s = Bᵀ P x` and the `φ` of the last [`Rbf::output`]:
+    /// `Ŵ ← Ŵ + dt (−γ s φᵀ − σ_m Ŵ)`, then the optional projection.
+    /// `sign = −1` is the corrected law; `+1` reproduces eq. (30) as printed
+    /// (only for the regression test that shows it diverges).
+    ///
+    /// Real-time safe: no allocation, no lock.
+    pub fn learn(&mut self, s: &Vector3<f64>, dt: f64, sign: f64) {
+        let g = sign * self.gamma * dt;
+        let leak = 1.0 - self.sigma_mod * dt;
+        let mut norm_sq = 0.0;
+        for (w, phi) in self.w.iter_mut().zip(self.phi.iter()) {
+            for i in 0..3 {
+                w[i] = leak * w[i] + g * s[i] * phi;
+                norm_sq += w[i] * w[i];
+            }
+        }
+        if self.w_max > 0.0 && norm_sq > self.w_max * self.w_max {
+            let k = self.w_max / norm_sq.sqrt();
+            for w in self.w.iter_mut() {
+                for v in w.iter_mut() {
+                    *v *= k;
+                }
+            }
+        }
+    }
+
+    /// Frobenius norm `‖Ŵ‖_F`.
+    pub fn weight_norm(&self) -> f64 {
+        self.w
+            .iter()
+            .map(|w| w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+            .sum::<f64>()
+            .sqrt()
+    }
+
+    /// Resets `Ŵ` to zero.
+    pub fn reset(&mut self) {
+        for w in self.w.iter_mut() {
+            *w = [0.0; 3];
+        }
+    }
+
+    /// `φ` of the last evaluation.
+    pub fn phi(&self) -> &[f64] {
+        &self.phi
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaussian_is_one_at_a_centre_and_decays_with_distance() {
+        let spec = RbfSpec {
+            nodes: 3,
+            ..RbfSpec::default()
+        };
+        let mut rbf = Rbf::new(&spec);
+        // Centre 1 is the origin.
+        rbf.output(&[0.0; INPUTS]);
+        assert!((rbf.phi()[1] - 1.0).abs() < 1e-15);
+        // Centres 0 and 2 at ∓1 on every normalised axis: ‖z̃ − c‖² = 9.
+        let expect = (-9.0 / (2.0 * spec.width * spec.width)).exp();
+        assert!((rbf.phi()[0] - expect).abs() < 1e-15);
+        assert!((rbf.phi()[2] - expect).abs() < 1e-15);
+    }
+
+    #[test]
+    fn learning_moves_the_output_against_s() {
+        // With the corrected sign, a positive s (e.g. e2 > 0 ⇒ q2 lags) must
+        // lower ρ̂ along that axis: ρ̂ ← ρ̂ − γ dt ‖φ‖² s.
+        let mut rbf = Rbf::new(&RbfSpec::default());
+        let z = [0.1; INPUTS];
+        assert_eq!(rbf.output(&z), Vector3::zeros());
+        let s = Vector3::new(1.0, -2.0, 0.0);
+        rbf.learn(&s, 1e-3, -1.0);
+        let y = rbf.output(&z);
+        let phi2: f64 = rbf.phi().iter().map(|p| p * p).sum();
+        let expect = -RbfSpec::default().gamma * 1e-3 * phi2 * s;
+        assert!((y - expect).norm() < 1e-12, "{y} vs {expect}");
+    }
+
+    #[test]
+    fn projection_bounds_the_weight_norm() {
+        let spec = RbfSpec {
+            w_max: 0.5,
+            ..RbfSpec::default()
+        };
+        let mut rbf = Rbf::new(&spec);
+        rbf.output(&[0.0; INPUTS]);
+        for _ in 0..1000 {
+            rbf.learn(&Vector3::new(10.0, 10.0, 10.0), 1e-3, -1.0);
+        }
+        assert!((rbf.weight_norm() - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sigma_modification_leaks_weights_to_zero() {
+        let spec = RbfSpec {
+            sigma_mod: 10.0,
+            ..RbfSpec::default()
+        };
+        let mut rbf = Rbf::new(&spec);
+        rbf.output(&[0.0; INPUTS]);
+        rbf.learn(&Vector3::new(1.0, 0.0, 0.0), 1e-3, -1.0);
+        let n0 = rbf.weight_norm();
+        for _ in 0..1000 {
+            rbf.learn(&Vector3::zeros(), 1e-3, -1.0);
+        }
+        assert!(rbf.weight_norm() < n0 * (-9.0f64).exp());
+    }
+}
