@@ -252,6 +252,34 @@ impl Model {
         d.bias = d.c * qd + d.g;
     }
 
+    /// `M(q)` into `d.m` and the bias `C(q, q̇) q̇ + G(q)` into `d.bias`, the
+    /// latter in the Newton–Euler form `Σ_b m_b Jvbᵀ (J̇vb q̇)` (equal to the
+    /// Christoffel form because every `Jω` is constant; the test
+    /// `christoffel_bias_matches_newton_euler` checks it). About an order of
+    /// magnitude cheaper than [`Model::compute`]; `d.c` and `d.dm` are not
+    /// touched. Used by the simulator's integrator.
+    ///
+    /// Real-time safe: no allocation.
+    pub fn mass_and_bias_mut(&self, q: &Vector6<f64>, qd: &Vector6<f64>, d: &mut ModelData) {
+        self.mass_matrix_mut(q, d);
+        let psid = [
+            qd[2],
+            qd[2] + qd[3],
+            qd[2] + qd[3] + qd[4],
+            qd[2] + qd[3] + qd[4] + qd[5],
+        ];
+        let mut out = Vector6::zeros();
+        for b in 0..3 {
+            let mut acc = Vector2::zeros();
+            for t in 0..4 {
+                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
+            }
+            out += self.m[b] * d.jv[b].transpose() * acc;
+        }
+        d.g = self.gravity(q);
+        d.bias = out + d.g;
+    }
+
     /// Gravity vector `G(q)`: zero, all joint axes are vertical.
     #[inline]
     pub fn gravity(&self, _q: &Vector6<f64>) -> Vector6<f64> {
@@ -317,22 +345,8 @@ impl Model {
         qd: &Vector6<f64>,
     ) -> Vector6<f64> {
         let mut d = ModelData::new();
-        self.kinematics(q, &mut d);
-        let psid = [
-            qd[2],
-            qd[2] + qd[3],
-            qd[2] + qd[3] + qd[4],
-            qd[2] + qd[3] + qd[4] + qd[5],
-        ];
-        let mut out = Vector6::zeros();
-        for b in 0..3 {
-            let mut acc = Vector2::zeros();
-            for t in 0..4 {
-                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
-            }
-            out += self.m[b] * d.jv[b].transpose() * acc;
-        }
-        out
+        self.mass_and_bias_mut(q, qd, &mut d);
+        d.bias - d.g
     }
 
     /// Forward dynamics `q̈ = M⁻¹ (τ − C q̇ − G)` (Cholesky; `None` if M is

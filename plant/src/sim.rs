@@ -1,0 +1,348 @@
+//! The simulated *actual* robot (TABLE I AV, unmodeled friction `Δ2`,
+//! disturbance `d2`), the embedded default plant.
+//!
+//! # Model
+//!
+//! State: `q`, `q̇` (6 each) and the drive angles `ζ = [φ1, η1, φ2, η2, φ3, η3]`.
+//!
+//! * **Platform through its wheel servos.** The six wheel servos receive the
+//!   commanded rates `u1`. The platform velocity they can realise without
+//!   slip is the least-squares one, `v = J0⁺(β, η) u1` (eq. 4), evaluated at
+//!   the current geometry. Two servo models:
+//!   - `first_order` (default): `q̈1 = ω_s (J0⁺ u1 − q̇1)` per axis, with
+//!     `ω_s = 2π · servo_bandwidth_hz` (default 20 Hz) — stiff velocity
+//!     servos of finite bandwidth that absorb the arm's reaction;
+//!   - `ideal`: at each new command `q̇1` jumps to `J0⁺ u1` and is held for
+//!     the period; the arm receives the matching impulse
+//!     (`M21 Δq̇1 + M22 Δq̇2 = 0`, finite arm torques).
+//!
+//!   The wheels roll without slipping: `ζ̇ = J0(β, η) q̇1` (eq. 1) is
+//!   integrated for the rolling and steering angles and reported as the
+//!   measured wheel rates.
+//! * **Arm**, second row of eq. (12) with the actual parameters:
+//!   `M22 q̈2 = τ2 − [C q̇]arm − G2 − Δ2(q̇2) − d2(t) − M21 q̈1`.
+//! * Integration: classic RK4 with `substeps` steps inside each command hold
+//!   (zero-order hold of the command over one period).
+//!
+//! Safe state (no command, `Hold`, stale): `u1 = 0`, `τ2 = 0`.
+
+use nalgebra::{SVector, Vector3, Vector6};
+use omm_shared::abi::{Command, PlantState, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
+use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
+use omm_shared::kinematics::{wheel_jacobian, wheel_jacobian_pinv, WheelJacobian};
+use omm_shared::params::WheelParams;
+use omm_shared::scenario::{
+    ArmFriction, Disturbance, InitialState, PlantSpec, ScenarioError, ServoModel,
+};
+
+/// Integrator state: `q (6), q̇ (6), ζ (6)`.
+type X = SVector<f64, 18>;
+
+/// What the plant applies during one period.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuation {
+    /// Wheel-rate command `u1` [rad/s].
+    pub wheel_rate: [f64; 6],
+    /// Arm torque `τ2` [N·m].
+    pub arm_torque: [f64; 3],
+}
+
+impl Actuation {
+    /// The safe state: wheels to zero rate, no arm torque.
+    pub const SAFE: Self = Self {
+        wheel_rate: [0.0; 6],
+        arm_torque: [0.0; 3],
+    };
+
+    /// The actuation a command asks for (`Hold` ⇒ safe).
+    pub fn from_command(cmd: &Command) -> Self {
+        if cmd.mode == MODE_RUN {
+            Self {
+                wheel_rate: cmd.wheel_rate,
+                arm_torque: cmd.arm_torque,
+            }
+        } else {
+            Self::SAFE
+        }
+    }
+}
+
+/// The simulated robot.
+#[derive(Debug, Clone)]
+pub struct SimPlant {
+    model: Model,
+    wheels: WheelParams,
+    friction: ArmFriction,
+    disturbance: Disturbance,
+    servo: ServoModel,
+    omega_s: f64,
+    substeps: usize,
+    period_s: f64,
+    x: X,
+    time_s: f64,
+    steps: u64,
+    data: ModelData,
+    last_actuation: Actuation,
+}
+
+impl SimPlant {
+    /// The plant of a scenario's `[plant]` and `[initial]` sections.
+    pub fn new(
+        spec: &PlantSpec,
+        initial: &InitialState,
+        period_s: f64,
+    ) -> Result<Self, ScenarioError> {
+        let params = spec.params.resolve("plant.params")?;
+        let mut x = X::zeros();
+        for i in 0..6 {
+            x[i] = initial.q[i];
+            x[6 + i] = initial.qd[i];
+        }
+        for i in 0..3 {
+            x[12 + 2 * i + 1] = initial.eta[i];
+        }
+        Ok(Self {
+            model: Model::new(&params),
+            wheels: params.wheels,
+            friction: spec.friction,
+            disturbance: spec.disturbance,
+            servo: spec.servo,
+            omega_s: 2.0 * core::f64::consts::PI * spec.servo_bandwidth_hz,
+            substeps: spec.substeps,
+            period_s,
+            x,
+            time_s: 0.0,
+            steps: 0,
+            data: ModelData::new(),
+            last_actuation: Actuation::SAFE,
+        })
+    }
+
+    /// Simulated time [s].
+    pub fn time_s(&self) -> f64 {
+        self.time_s
+    }
+
+    /// Periods simulated so far.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The plant's model (actual parameters).
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// `q` now.
+    pub fn q(&self) -> [f64; 6] {
+        core::array::from_fn(|i| self.x[i])
+    }
+
+    /// `q̇` now.
+    pub fn qd(&self) -> [f64; 6] {
+        core::array::from_fn(|i| self.x[6 + i])
+    }
+
+    fn j0(&self, x: &X) -> WheelJacobian {
+        wheel_jacobian(&self.wheels, x[2], &[x[13], x[15], x[17]])
+    }
+
+    /// Fills the measured part of a state sample: `sim_time_ns`, `q`, `q̇`,
+    /// `ζ`, `ζ̇` and the simulated flag (seq, stamps and the other status
+    /// bits are the runtime's).
+    pub fn measure(&self, out: &mut PlantState) {
+        out.sim_time_ns = (self.time_s * 1e9).round() as u64;
+        out.q = self.q();
+        out.qd = self.qd();
+        for i in 0..6 {
+            out.wheel[i] = self.x[12 + i];
+        }
+        let zd = self.j0(&self.x) * Vector3::new(self.x[6], self.x[7], self.x[8]);
+        out.wheel_rate = zd.into();
+        out.status |= STATUS_SIMULATED;
+    }
+
+    /// A full sample with `seq = steps + 1` (for in-process use).
+    pub fn state(&self) -> PlantState {
+        let mut s = PlantState::zeroed();
+        s.seq = self.steps + 1;
+        self.measure(&mut s);
+        if self.last_actuation == Actuation::SAFE {
+            s.status |= STATUS_SAFE_STATE;
+        }
+        s
+    }
+
+    /// Time derivative of the integrator state under `u` at time `t`.
+    fn deriv(&mut self, t: f64, x: &X, u: &Actuation, hold_platform: bool) -> X {
+        let q = Vector6::from_fn(|i, _| x[i]);
+        let qd = Vector6::from_fn(|i, _| x[6 + i]);
+        let qd1 = Vector3::new(qd[0], qd[1], qd[2]);
+        let j0 = self.j0(x);
+        let qdd1 = if hold_platform {
+            Vector3::zeros()
+        } else {
+            let target = match wheel_jacobian_pinv(&j0) {
+                Some(p) => p * SVector::<f64, 6>::from(u.wheel_rate),
+                None => Vector3::zeros(),
+            };
+            self.omega_s * (target - qd1)
+        };
+        self.model.mass_and_bias_mut(&q, &qd, &mut self.data);
+        let m22 = arm_block(&self.data.m);
+        let m21 = coupling_block(&self.data.m);
+        let fr = self.friction.torque(&[qd[3], qd[4], qd[5]]);
+        let di = self.disturbance.torque(t);
+        let rhs = Vector3::from_fn(|i, _| u.arm_torque[i] - self.data.bias[3 + i] - fr[i] - di[i])
+            - m21 * qdd1;
+        let qdd2 = m22
+            .cholesky()
+            .map(|c| c.solve(&rhs))
+            .unwrap_or_else(Vector3::zeros);
+        let zd = j0 * qd1;
+        let mut dx = X::zeros();
+        for i in 0..6 {
+            dx[i] = qd[i];
+            dx[12 + i] = zd[i];
+        }
+        for i in 0..3 {
+            dx[6 + i] = qdd1[i];
+            dx[9 + i] = qdd2[i];
+        }
+        dx
+    }
+
+    /// Advances one period with `u` held (zero-order hold).
+    ///
+    /// Real-time safe: no allocation.
+    pub fn step(&mut self, u: &Actuation) {
+        let ideal = self.servo == ServoModel::Ideal;
+        if ideal {
+            // Platform rate jumps to J0⁺ u1; the arm takes the impulse.
+            let j0 = self.j0(&self.x);
+            let target = wheel_jacobian_pinv(&j0)
+                .map(|p| p * SVector::<f64, 6>::from(u.wheel_rate))
+                .unwrap_or_else(Vector3::zeros);
+            let dv1 = target - Vector3::new(self.x[6], self.x[7], self.x[8]);
+            let q = Vector6::from_fn(|i, _| self.x[i]);
+            self.model.mass_matrix_mut(&q, &mut self.data);
+            let m22 = arm_block(&self.data.m);
+            let m21 = coupling_block(&self.data.m);
+            let dv2 = m22
+                .cholesky()
+                .map(|c| -c.solve(&(m21 * dv1)))
+                .unwrap_or_else(Vector3::zeros);
+            for i in 0..3 {
+                self.x[6 + i] = target[i];
+                self.x[9 + i] += dv2[i];
+            }
+        }
+        let h = self.period_s / self.substeps as f64;
+        for k in 0..self.substeps {
+            let t = self.time_s + k as f64 * h;
+            let x = self.x;
+            let k1 = self.deriv(t, &x, u, ideal);
+            let k2 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k1), u, ideal);
+            let k3 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k2), u, ideal);
+            let k4 = self.deriv(t + h, &(x + h * k3), u, ideal);
+            self.x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+        self.steps += 1;
+        self.time_s = self.steps as f64 * self.period_s;
+        self.last_actuation = *u;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use omm_shared::scenario::Scenario;
+
+    fn plant(servo: ServoModel) -> SimPlant {
+        let mut s = Scenario::paper();
+        s.plant.servo = servo;
+        SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap()
+    }
+
+    #[test]
+    fn wheel_rates_are_consistent_with_platform_motion() {
+        let mut p = plant(ServoModel::FirstOrder);
+        let u = Actuation {
+            wheel_rate: [5.0, 1.0, -3.0, 0.5, 2.0, -1.0],
+            arm_torque: [0.0; 3],
+        };
+        for _ in 0..500 {
+            p.step(&u);
+        }
+        let s = p.state();
+        let eta = [s.wheel[1], s.wheel[3], s.wheel[5]];
+        let j0 = wheel_jacobian(&p.wheels, s.q[2], &eta);
+        let v = Vector3::new(s.qd[0], s.qd[1], s.qd[2]);
+        let zd = j0 * v;
+        for i in 0..6 {
+            assert!((zd[i] - s.wheel_rate[i]).abs() < 1e-9);
+        }
+        // The platform settled on the least-squares velocity of the command.
+        let target = wheel_jacobian_pinv(&j0).unwrap() * SVector::<f64, 6>::from(u.wheel_rate);
+        assert!(
+            (target - v).norm() < 0.05 * (1.0 + target.norm()),
+            "{target} vs {v}"
+        );
+    }
+
+    #[test]
+    fn safe_state_stops_the_platform() {
+        let mut p = plant(ServoModel::FirstOrder);
+        for _ in 0..2000 {
+            p.step(&Actuation::SAFE);
+        }
+        let qd = p.qd();
+        assert!(qd[0].abs() + qd[1].abs() + qd[2].abs() < 1e-9);
+        assert!(p.state().status & STATUS_SAFE_STATE != 0);
+        assert!(p.state().status & STATUS_SIMULATED != 0);
+    }
+
+    #[test]
+    fn frictionless_arm_on_a_held_platform_conserves_its_energy() {
+        // Ideal servos hold q̇1 = 0 exactly, so the arm is a 3-link arm on a
+        // fixed base: with no friction, disturbance or torque its energy
+        // ½ q̇2ᵀ M22 q̇2 is conserved.
+        let mut s = Scenario::paper();
+        s.plant.servo = ServoModel::Ideal;
+        s.plant.friction = ArmFriction::none();
+        s.plant.disturbance = Disturbance::none();
+        s.initial.qd = [0.0, 0.0, 0.0, 1.0, -2.0, 3.0];
+        let mut p = SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap();
+        let energy = |p: &SimPlant| {
+            let q = Vector6::from(p.q());
+            let qd = Vector6::from(p.qd());
+            p.model().kinetic_energy(&q, &qd)
+        };
+        let e0 = energy(&p);
+        let q0 = p.q();
+        for _ in 0..1000 {
+            p.step(&Actuation::SAFE);
+        }
+        let e1 = energy(&p);
+        assert!((e1 - e0).abs() < 1e-6 * e0, "{e0} -> {e1}");
+        let (q, qd) = (p.q(), p.qd());
+        for i in 0..3 {
+            assert_eq!(q[i], q0[i]);
+            assert_eq!(qd[i], 0.0);
+        }
+        assert!((q[3] - q0[3]).abs() > 0.1, "the arm did move");
+    }
+
+    #[test]
+    fn friction_brings_the_free_arm_to_rest() {
+        let mut s = Scenario::paper();
+        s.plant.disturbance = Disturbance::none();
+        s.initial.qd = [0.0, 0.0, 0.0, 1.0, -1.0, 1.0];
+        let mut p = SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap();
+        for _ in 0..3000 {
+            p.step(&Actuation::SAFE);
+        }
+        let qd = p.qd();
+        assert!(qd[3].abs() + qd[4].abs() + qd[5].abs() < 0.05, "{qd:?}");
+    }
+}
