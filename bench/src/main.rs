@@ -1,1 +1,46 @@
-fn main() {}
+//! `omm`: the front door of the omm toolbox (DESIGN.md section 1).
+//!
+//! Each subcommand lives in its own module `cmd_<name>.rs` exposing
+//! `Args` (a `clap::Args` struct) and `run(Args) -> Result<ExitCode, CliError>`.
+//! Adding one is a 3-line change, marked `ADD A SUBCOMMAND` below:
+//! `mod cmd_x;`, a variant `X(cmd_x::Args)`, and a match arm.
+
+use clap::Parser;
+use std::process::ExitCode;
+
+mod cli;
+use cli::CliError;
+
+// ADD A SUBCOMMAND (1/3): its module.
+mod cmd_model;
+mod cmd_run;
+
+/// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
+#[derive(Debug, Parser)]
+#[command(name = "omm", version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, clap::Subcommand)]
+enum Command {
+    // ADD A SUBCOMMAND (2/3): its variant (`Sim`, `Bench`, ...). The doc
+    // comment is the one-line summary in `omm --help`.
+    /// Evaluate the unified model (M, C, G, bias, J0, J0⁺) at one state; print JSON.
+    Model(cmd_model::Args),
+    /// Launch the controller and the plant as two processes (not built yet).
+    Run(cmd_run::Args),
+}
+
+fn main() -> Result<ExitCode, CliError> {
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return cli::clap_exit(e),
+    };
+    match cli.command {
+        // ADD A SUBCOMMAND (3/3): its dispatch.
+        Command::Model(args) => cmd_model::run(args),
+        Command::Run(args) => cmd_run::run(args),
+    }
+}
