@@ -165,7 +165,9 @@ fn check(
         .iter()
         .cloned()
         .fold(f64::INFINITY, f64::min);
-    if residual > 1e-8 || !(max_real < 0.0) || !(min_eig > 0.0) {
+    let stable = max_real < 0.0;
+    let definite = min_eig > 0.0;
+    if residual > 1e-8 || !stable || !definite {
         return Err(RiccatiError::Rejected {
             residual,
             max_real_closed_loop: max_real,

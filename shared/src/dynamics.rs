@@ -228,25 +228,22 @@ impl Model {
             d.dm[i] = dmi;
         }
         // Christoffel symbols: C_kj = Σ_i ½ (∂_i M_kj + ∂_j M_ki − ∂_k M_ij) q̇_i.
-        // Only angular coordinates (indices 2..6) have non-zero ∂M.
+        // Only the angular coordinates (2..6) have a non-zero ∂M. With
+        // v_i = ∂M/∂q_i q̇ the three sums are Ṁ = Σ_i ∂M/∂q_i q̇_i, the matrix
+        // whose column j is v_j, and the one whose row k is v_kᵀ:
+        // C = ½ (Ṁ + [· v_j ·] − [· v_kᵀ ·]).
         let mut c = Matrix6::zeros();
-        let dmdq = |idx: usize, r: usize, col: usize| -> f64 {
-            if idx < 2 {
-                0.0
-            } else {
-                d.dm[idx - 2][(r, col)]
-            }
-        };
-        for k in 0..NQ {
-            for j in 0..NQ {
-                let mut s = 0.0;
-                for i in 0..NQ {
-                    let g = dmdq(i, k, j) + dmdq(j, k, i) - dmdq(k, i, j);
-                    s += g * qd[i];
-                }
-                c[(k, j)] = 0.5 * s;
+        for i in 0..4 {
+            c += d.dm[i] * qd[2 + i];
+        }
+        for i in 0..4 {
+            let v = d.dm[i] * qd;
+            for r in 0..NQ {
+                c[(r, 2 + i)] += v[r];
+                c[(2 + i, r)] -= v[r];
             }
         }
+        let c = 0.5 * c;
         d.c = c;
         d.g = self.gravity(q);
         d.bias = d.c * qd + d.g;

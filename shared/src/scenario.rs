@@ -351,17 +351,17 @@ pub struct RbfSpec {
     #[serde(default = "RbfSpec::default_nodes")]
     pub nodes: usize,
     /// Input normalisation: `z̃ = z / input_scale` for `z = [q2, q̇2, q̈2]`
-    /// (default `[3,3,3, 1,1,1, 1,1,1]`, rad, rad/s, rad/s²); finite, > 0.
+    /// (default `[3,3,3, 1,1,1, 30,30,30]`, rad, rad/s, rad/s²); finite, > 0.
     #[serde(default = "RbfSpec::default_scale")]
     pub input_scale: [f64; 9],
     /// Centres `c_j` evenly spaced on `[−centre_span, centre_span]` along
     /// every normalised input axis (default 1); finite, ≥ 0.
     #[serde(default = "RbfSpec::default_span")]
     pub centre_span: f64,
-    /// Width `σ` of every Gaussian, normalised units (default 2); finite, > 0.
+    /// Width `σ` of every Gaussian, normalised units (default 1); finite, > 0.
     #[serde(default = "RbfSpec::default_width")]
     pub width: f64,
-    /// Learning rate `Λ⁻¹ = gamma·I` (default 300); finite, > 0.
+    /// Learning rate `Λ⁻¹ = gamma·I` (default 3000); finite, > 0.
     #[serde(default = "RbfSpec::default_gamma")]
     pub gamma: f64,
     /// σ-modification leak `Ŵ̇ = … − sigma_mod·Ŵ` [1/s] (default 0 = the paper's law); finite, ≥ 0.
@@ -380,16 +380,16 @@ impl RbfSpec {
         7
     }
     fn default_scale() -> [f64; 9] {
-        [3.0, 3.0, 3.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
+        [3.0, 3.0, 3.0, 1.0, 1.0, 1.0, 30.0, 30.0, 30.0]
     }
     fn default_span() -> f64 {
         1.0
     }
     fn default_width() -> f64 {
-        2.0
+        1.0
     }
     fn default_gamma() -> f64 {
-        300.0
+        3000.0
     }
     fn default_accel_filter() -> f64 {
         30.0
@@ -517,7 +517,7 @@ pub struct PlantSpec {
     /// Bandwidth of the first-order platform servo [Hz] (default 20); finite, 0.1..=1000.
     #[serde(default = "PlantSpec::default_bandwidth")]
     pub servo_bandwidth_hz: f64,
-    /// RK4 substeps within each command hold (default 10); 1..=1000.
+    /// RK4 substeps within each command hold (default 4, i.e. 0.25 ms at 1 kHz); 1..=1000.
     #[serde(default = "PlantSpec::default_substeps")]
     pub substeps: usize,
 }
@@ -533,7 +533,7 @@ impl PlantSpec {
         20.0
     }
     fn default_substeps() -> usize {
-        10
+        4
     }
 
     /// Section IV plant.
