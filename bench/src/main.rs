@@ -14,6 +14,7 @@ use cli::CliError;
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_model;
 mod cmd_run;
+mod cmd_sim;
 
 /// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
 #[derive(Debug, Parser)]
@@ -29,6 +30,8 @@ enum Command {
     // comment is the one-line summary in `omm --help`.
     /// Evaluate the unified model (M, C, G, bias, J0, J0⁺) at one state; print JSON.
     Model(cmd_model::Args),
+    /// Simulate Section IV in one process (AHC vs CTC); CSV, summary.json, plots.
+    Sim(cmd_sim::Args),
     /// Launch the controller and the plant as two processes (not built yet).
     Run(cmd_run::Args),
 }
@@ -42,5 +45,6 @@ fn main() -> Result<ExitCode, CliError> {
         // ADD A SUBCOMMAND (3/3): its dispatch.
         Command::Model(args) => cmd_model::run(args),
         Command::Run(args) => cmd_run::run(args),
+        Command::Sim(args) => cmd_sim::run(args),
     }
 }

@@ -182,10 +182,12 @@ impl SimPlant {
         let qdd1 = if hold_platform {
             Vector3::zeros()
         } else {
-            let target = match wheel_jacobian_pinv(&j0) {
-                Some(p) => p * SVector::<f64, 6>::from(u.wheel_rate),
-                None => Vector3::zeros(),
-            };
+            // J0⁺ u1 by the normal equations (J0ᵀJ0) v = J0ᵀ u1, eq. (3).
+            let target = j0
+                .tr_mul(&j0)
+                .cholesky()
+                .map(|c| c.solve(&j0.tr_mul(&SVector::<f64, 6>::from(u.wheel_rate))))
+                .unwrap_or_else(Vector3::zeros);
             self.omega_s * (target - qd1)
         };
         self.model.mass_and_bias_mut(&q, &qd, &mut self.data);

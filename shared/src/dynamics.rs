@@ -59,6 +59,9 @@ pub struct Model {
     lever: [[f64; 4]; 3],
     /// Mount angle offset `atan2(a_y, a_x)` in the platform frame.
     mount_angle: f64,
+    /// The configuration-independent part of `M`: platform mass and inertia
+    /// plus `Σ_b I_b Jωbᵀ Jωb` (every `Jω` is constant).
+    m_const: Matrix6<f64>,
 }
 
 /// Work space and results of one model evaluation. Build once with
@@ -130,7 +133,25 @@ impl Model {
                 [a, l[0], l[1], 0.5 * l[2]],
             ],
             mount_angle: params.mount[1].atan2(params.mount[0]),
+            m_const: Matrix6::zeros(),
         }
+        .with_constant_inertia()
+    }
+
+    fn with_constant_inertia(mut self) -> Self {
+        let mut m = Matrix6::zeros();
+        m[(0, 0)] = self.m0;
+        m[(1, 1)] = self.m0;
+        m[(2, 2)] = self.i0;
+        for b in 0..3 {
+            for r in 2..6 {
+                for c in 2..6 {
+                    m[(r, c)] += self.ic[b] * Self::j_omega(b, r) * Self::j_omega(b, c);
+                }
+            }
+        }
+        self.m_const = m;
+        self
     }
 
     /// The parameters this model was built from.
@@ -188,18 +209,10 @@ impl Model {
     /// Real-time safe: no allocation.
     pub fn mass_matrix_mut(&self, q: &Vector6<f64>, d: &mut ModelData) {
         self.kinematics(q, d);
-        let mut m = Matrix6::zeros();
-        m[(0, 0)] = self.m0;
-        m[(1, 1)] = self.m0;
-        m[(2, 2)] = self.i0;
+        let mut m = self.m_const;
         for b in 0..3 {
             let jv = &d.jv[b];
             m += self.m[b] * jv.transpose() * jv;
-            for r in 2..6 {
-                for c in 2..6 {
-                    m[(r, c)] += self.ic[b] * Self::j_omega(b, r) * Self::j_omega(b, c);
-                }
-            }
         }
         d.m = m;
     }

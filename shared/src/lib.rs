@@ -5,9 +5,11 @@
 
 pub mod abi;
 pub mod dynamics;
+pub mod ipc;
 pub mod kinematics;
 pub mod params;
 pub mod scenario;
+pub mod trajlog;
 
 pub use dynamics::{Model, ModelData};
 pub use params::RobotParams;

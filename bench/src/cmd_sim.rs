@@ -1,0 +1,145 @@
+//! `omm sim`: the in-process simulation of Section IV (controller and plant
+//! in one process, step for step as the two processes run in lockstep).
+
+use crate::cli::CliError;
+use omm_bench::simrun::{self, Row, SimOptions};
+use omm_shared::scenario::{ControllerKind, Scenario};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Arguments of `omm sim`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// `paper` (Section IV, built in) or a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// `ahc`, `ctc` or `both`.
+    #[arg(long, default_value = "both")]
+    controller: String,
+    /// Simulated time [s] (default: the scenario's `duration_s`).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Output directory (created): `<controller>/trajectory.csv`, `summary.json`, PNG plots.
+    #[arg(long, default_value = "out/sim")]
+    out: PathBuf,
+    /// Write every N-th period to the CSV and plots (statistics use every period).
+    #[arg(long, default_value_t = 10)]
+    log_every: u64,
+    /// Use the learning law as printed in eq. (30) (wrong sign; for comparison only).
+    #[arg(long)]
+    printed_learning_law: bool,
+}
+
+/// Runs the simulation(s) and writes the outputs.
+pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
+    let kinds: Vec<ControllerKind> = match args.controller.as_str() {
+        "both" => vec![ControllerKind::Ahc, ControllerKind::Ctc],
+        s => vec![ControllerKind::parse(s).ok_or_else(|| {
+            CliError::arg(
+                "--controller",
+                format!("'{s}' is not one of ahc, ctc, both"),
+            )
+        })?],
+    };
+    let duration = args.duration.unwrap_or(scenario.duration_s);
+    if !(duration.is_finite() && duration > 0.0 && duration <= 1e6) {
+        return Err(CliError::arg(
+            "--duration",
+            format!("{duration} must be in (0, 1e6] s"),
+        ));
+    }
+    if args.log_every == 0 {
+        return Err(CliError::arg("--log-every", "must be ≥ 1"));
+    }
+    std::fs::create_dir_all(&args.out)
+        .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+
+    let mut results = Vec::new();
+    let mut all_rows: Vec<(&str, Vec<Row>)> = Vec::new();
+    let mut summary = serde_json::Map::new();
+    let mut sim_seconds = 0.0;
+    let mut wall = 0.0;
+    for kind in &kinds {
+        let name = kind.name();
+        let opts = SimOptions {
+            kind: *kind,
+            duration_s: duration,
+            learning_sign: if args.printed_learning_law { 1.0 } else { -1.0 },
+            log_every: args.log_every,
+        };
+        let mut rows = Vec::with_capacity((duration * 1000.0 / args.log_every as f64) as usize + 2);
+        let mut next_report = 0.1;
+        let long = duration >= 20.0 && std::io::stderr().is_terminal();
+        let t0 = Instant::now();
+        let tracking = simrun::run(&scenario, &opts, |r| {
+            rows.push(*r);
+            if long && r.t >= next_report * duration {
+                eprint!(
+                    "\r{name}: {:>3.0}% ({:.0}/{duration:.0} s simulated)",
+                    next_report * 100.0,
+                    r.t
+                );
+                next_report += 0.1;
+            }
+        })
+        .map_err(|e| CliError::arg("--scenario", e))?;
+        let elapsed = t0.elapsed().as_secs_f64();
+        if long {
+            eprintln!(
+                "\r{name}: done in {elapsed:.2} s ({:.0}× real time)           ",
+                duration / elapsed
+            );
+        }
+        sim_seconds += duration;
+        wall += elapsed;
+        let dir = args.out.join(name);
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| CliError::arg("--out", format!("{}: {e}", dir.display())))?;
+        omm_bench::report::write_csv(&dir.join("trajectory.csv"), &rows).map_err(CliError::msg)?;
+        let mut entry = omm_bench::report::tracking_json(&tracking);
+        entry["wall_s"] = serde_json::json!(elapsed);
+        entry["speed_x_realtime"] = serde_json::json!(duration / elapsed);
+        summary.insert(name.to_string(), entry);
+        results.push((name, tracking));
+        all_rows.push((name, rows));
+    }
+    summary.insert("scenario".into(), serde_json::json!(scenario.name));
+    summary.insert("duration_s".into(), serde_json::json!(duration));
+    summary.insert("settle_s".into(), serde_json::json!(scenario.settle_s));
+    summary.insert(
+        "printed_learning_law".into(),
+        serde_json::json!(args.printed_learning_law),
+    );
+    let path = args.out.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&serde_json::Value::Object(summary)).unwrap() + "\n",
+    )
+    .map_err(|e| CliError::arg("--out", format!("{}: {e}", path.display())))?;
+    let runs: Vec<(&str, &[Row])> = all_rows.iter().map(|(n, r)| (*n, r.as_slice())).collect();
+    let plots = omm_bench::report::error_plots(&args.out, &runs).map_err(CliError::msg)?;
+
+    println!(
+        "omm sim: scenario '{}', {duration} s simulated per controller",
+        scenario.name
+    );
+    print!("{}", omm_bench::report::tracking_table(&results));
+    println!(
+        "speed: {:.0}× real time ({sim_seconds:.0} s simulated in {wall:.2} s)",
+        sim_seconds / wall
+    );
+    println!("wrote {}", path.display());
+    for (n, _) in &results {
+        println!(
+            "wrote {}",
+            args.out.join(n).join("trajectory.csv").display()
+        );
+    }
+    for p in plots {
+        println!("wrote {p}");
+    }
+    Ok(ExitCode::SUCCESS)
+}

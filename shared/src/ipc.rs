@@ -1,0 +1,398 @@
+//! iceoryx2 plumbing shared by every omm process and bridge: the QoS of
+//! DESIGN.md section 2 in one place, so that whichever side creates a
+//! service creates it identically.
+//!
+//! * Each topic is a publish-subscribe service **plus an event service of
+//!   the same name**; the publisher notifies after every send.
+//! * QoS: history 1, subscriber buffer 1, safe overflow (newest wins), up to
+//!   8 subscribers and 16 nodes; the command service has
+//!   `max_publishers = 1` (one controller per robot). `open_or_create`
+//!   accepts an existing service with *more* publishers, so [`Channel::open`]
+//!   also checks the service's static configuration.
+//! * Steady-state allocation (measured on 0.9.3): `send_copy`, `notify`,
+//!   the `receive` loop, `try_wait_one` and [`Receiver::wait`] (a `ppoll`
+//!   on the listener's file descriptor) allocate nothing. `timed_wait_*`
+//!   allocates on every call in 0.9.3 and is never used here. The first send
+//!   after a subscriber or listener connects allocates (connection set-up).
+//! * Dead nodes (a `kill -9`'d peer) are cleaned when a node is created and
+//!   explicitly by [`cleanup_dead_nodes`].
+//! * Test isolation: `OMM_IOX_PREFIX` sets iceoryx2's file prefix.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt;
+use std::time::Duration;
+
+/// The service variant used everywhere (inter-process).
+pub type Ipc = ipc::Service;
+
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+
+/// Environment variable selecting iceoryx2's file prefix (test isolation).
+pub const PREFIX_ENV: &str = "OMM_IOX_PREFIX";
+
+/// An IPC failure, naming the service.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum IpcError {
+    /// Another process already publishes on a single-publisher service
+    /// (for `omm/<robot>/command`: another controller owns the robot).
+    PublisherLimit {
+        /// Service name.
+        service: String,
+    },
+    /// The service exists with a configuration incompatible with ABI v1.
+    Incompatible {
+        /// Service name.
+        service: String,
+        /// What differs.
+        detail: String,
+    },
+    /// Any other iceoryx2 error.
+    Other {
+        /// What was being done.
+        context: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+impl fmt::Display for IpcError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::PublisherLimit { service } => write!(
+                f,
+                "{service}: another publisher already owns this service (max_publishers reached)"
+            ),
+            Self::Incompatible { service, detail } => write!(f, "{service}: {detail}"),
+            Self::Other { context, detail } => write!(f, "{context}: {detail}"),
+        }
+    }
+}
+
+impl std::error::Error for IpcError {}
+
+fn other(context: impl Into<String>, e: impl fmt::Debug) -> IpcError {
+    IpcError::Other {
+        context: context.into(),
+        detail: format!("{e:?}"),
+    }
+}
+
+/// Quiets iceoryx2's own logging unless `IOX2_LOG_LEVEL` asks for more.
+/// Call once before any other IPC call.
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// iceoryx2's configuration: the built-in defaults (no config file is read),
+/// with the prefix from `OMM_IOX_PREFIX` when set.
+pub fn config() -> Result<Config, IpcError> {
+    let mut c = Config::default();
+    if let Ok(p) = std::env::var(PREFIX_ENV) {
+        c.global.prefix = FileName::new(p.as_bytes())
+            .map_err(|e| other(format!("{PREFIX_ENV}='{p}' is not a valid file prefix"), e))?;
+    }
+    Ok(c)
+}
+
+/// Creates a node named `name` (signal handling stays with the process).
+pub fn create_node(name: &str, cfg: &Config) -> Result<Node<Ipc>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| other(format!("node name '{name}'"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| other(format!("creating node '{name}'"), e))
+}
+
+/// Removes the stale resources of dead nodes (peers killed with `kill -9`).
+/// Returns `(dead nodes found, cleaned)`.
+pub fn cleanup_dead_nodes(cfg: &Config) -> (usize, usize) {
+    let (mut dead, mut cleaned) = (0, 0);
+    let _ = Node::<Ipc>::list(cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            dead += 1;
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    (dead, cleaned)
+}
+
+/// A topic: the publish-subscribe service and its event service of the same name.
+pub struct Channel<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
+    name: String,
+    ps: PubSubFactory<T>,
+    ev: EventFactory,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for Channel<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Channel").field("name", &self.name).finish()
+    }
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
+    /// Opens or creates `name` with the omm QoS and `max_publishers`.
+    pub fn open(node: &Node<Ipc>, name: &str, max_publishers: usize) -> Result<Self, IpcError> {
+        use crate::abi::qos;
+        let sn = ServiceName::new(name).map_err(|e| other(format!("service name '{name}'"), e))?;
+        let ps = node
+            .service_builder(&sn)
+            .publish_subscribe::<T>()
+            .history_size(qos::HISTORY_SIZE)
+            .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+            .enable_safe_overflow(true)
+            .max_subscribers(qos::MAX_SUBSCRIBERS)
+            .max_publishers(max_publishers)
+            .max_nodes(qos::MAX_NODES)
+            .open_or_create()
+            .map_err(|e| IpcError::Incompatible {
+                service: name.to_string(),
+                detail: format!("cannot open or create the publish-subscribe service ({e:?}); is a peer running a different ABI or QoS?"),
+            })?;
+        let created = ps.static_config().max_publishers();
+        if created != max_publishers {
+            return Err(IpcError::Incompatible {
+                service: name.to_string(),
+                detail: format!(
+                    "was created by another process with max_publishers = {created}, expected {max_publishers}"
+                ),
+            });
+        }
+        let ev = node
+            .service_builder(&sn)
+            .event()
+            .max_nodes(qos::MAX_NODES)
+            .max_notifiers(max_publishers)
+            .max_listeners(qos::MAX_SUBSCRIBERS)
+            .open_or_create()
+            .map_err(|e| IpcError::Incompatible {
+                service: name.to_string(),
+                detail: format!("cannot open or create the event service ({e:?})"),
+            })?;
+        Ok(Self {
+            name: name.to_string(),
+            ps,
+            ev,
+        })
+    }
+
+    /// Service name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// A publisher + notifier. `PublisherLimit` when the service is full.
+    pub fn sender(&self) -> Result<Sender<T>, IpcError> {
+        let publisher = match self.ps.publisher_builder().create() {
+            Ok(p) => p,
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                return Err(IpcError::PublisherLimit {
+                    service: self.name.clone(),
+                })
+            }
+            Err(e) => return Err(other(format!("{}: creating publisher", self.name), e)),
+        };
+        let notifier = self
+            .ev
+            .notifier_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating notifier", self.name), e))?;
+        Ok(Sender {
+            publisher,
+            notifier,
+        })
+    }
+
+    /// A subscriber + listener.
+    pub fn receiver(&self) -> Result<Receiver<T>, IpcError> {
+        let subscriber = self
+            .ps
+            .subscriber_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating subscriber", self.name), e))?;
+        let listener = self
+            .ev
+            .listener_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating listener", self.name), e))?;
+        // SAFETY: the descriptor stays valid as long as `listener`, which the
+        // Receiver owns; it is only used for ppoll.
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        Ok(Receiver {
+            subscriber,
+            listener,
+            fd,
+        })
+    }
+}
+
+/// Publishing end: sends a copy of the sample, then notifies.
+pub struct Sender<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<Ipc, T, ()>,
+    notifier: Notifier<Ipc>,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for Sender<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Sender")
+    }
+}
+
+/// A failed send (reported as a count by the loops, never fatal there).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SendError;
+
+impl fmt::Display for SendError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("iceoryx2 send or notify failed")
+    }
+}
+
+impl std::error::Error for SendError {}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
+    /// Publishes `value` and notifies the listeners.
+    ///
+    /// Real-time safe in steady state: no allocation (the first send after a
+    /// peer connects sets the connection up and allocates).
+    pub fn send(&self, value: &T) -> Result<(), SendError> {
+        self.publisher.send_copy(*value).map_err(|_| SendError)?;
+        self.notifier.notify().map_err(|_| SendError)?;
+        Ok(())
+    }
+}
+
+/// Subscribing end.
+pub struct Receiver<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<Ipc, T, ()>,
+    listener: Listener<Ipc>,
+    fd: i32,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for Receiver<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("Receiver")
+    }
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
+    /// The newest sample received since the last call, if any (older ones
+    /// are discarded: newest wins).
+    ///
+    /// Real-time safe: no allocation.
+    pub fn newest(&self) -> Option<T> {
+        let mut last = None;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            last = Some(*sample.payload());
+        }
+        last
+    }
+
+    /// Waits until the publisher notifies or `timeout` elapses; drains the
+    /// pending events. Returns whether an event arrived. Uses `ppoll` on the
+    /// listener's descriptor (hrtimer-precise, no allocation), not
+    /// `timed_wait_*` (allocates on 0.9.3, ~8 ms granularity).
+    ///
+    /// Real-time safe: no allocation.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        let mut pfd = libc::pollfd {
+            fd: self.fd,
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        let ts = libc::timespec {
+            tv_sec: timeout.as_secs() as libc::time_t,
+            tv_nsec: timeout.subsec_nanos() as libc::c_long,
+        };
+        // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+        let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+        r > 0 && self.drain_events()
+    }
+
+    /// Consumes pending events without waiting; true if there was one.
+    ///
+    /// Real-time safe: no allocation.
+    pub fn drain_events(&self) -> bool {
+        let mut got = false;
+        while let Ok(Some(_)) = self.listener.try_wait_one() {
+            got = true;
+        }
+        got
+    }
+}
+
+/// `CLOCK_MONOTONIC` now [ns] (the time base of every `*_ns` ABI field).
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::abi::{command_service, qos, state_service, Command, PlantState};
+
+    fn unique(tag: &str) -> String {
+        format!("t{}{}", std::process::id(), tag)
+    }
+
+    #[test]
+    fn state_round_trip_newest_wins_and_events_wake() {
+        init_logging();
+        let cfg = config().unwrap();
+        let node = create_node("omm-ipc-test", &cfg).unwrap();
+        let robot = unique("a");
+        let ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
+            .unwrap();
+        let tx = ch.sender().unwrap();
+        let rx = ch.receiver().unwrap();
+        assert!(rx.newest().is_none());
+        assert!(!rx.wait(Duration::from_millis(1)));
+        for seq in 1..=5 {
+            let mut s = PlantState::zeroed();
+            s.seq = seq;
+            s.q[3] = seq as f64 * 0.5;
+            tx.send(&s).unwrap();
+        }
+        assert!(rx.wait(Duration::from_millis(100)));
+        let got = rx.newest().unwrap();
+        assert_eq!(got.seq, 5, "newest wins");
+        assert_eq!(got.q[3], 2.5);
+        assert!(rx.newest().is_none());
+    }
+
+    #[test]
+    fn command_service_has_a_single_publisher() {
+        init_logging();
+        let cfg = config().unwrap();
+        let node = create_node("omm-ipc-test2", &cfg).unwrap();
+        let robot = unique("b");
+        let ch =
+            Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
+                .unwrap();
+        let _first = ch.sender().unwrap();
+        let second = ch.sender().unwrap_err();
+        assert!(
+            matches!(second, IpcError::PublisherLimit { .. }),
+            "{second}"
+        );
+        // A peer asking for more publishers on the same service is refused.
+        let err = Channel::<Command>::open(&node, &command_service(&robot), 2).unwrap_err();
+        assert!(matches!(err, IpcError::Incompatible { .. }), "{err}");
+    }
+}
