@@ -22,6 +22,10 @@ pub const ALPHA: [f64; 3] = [
     2.0 * core::f64::consts::PI / 3.0,
 ];
 
+/// `sin α_i` and `cos α_i`.
+const ALPHA_SIN: [f64; 3] = [0.0, -0.866_025_403_784_438_6, 0.866_025_403_784_438_6];
+const ALPHA_COS: [f64; 3] = [1.0, -0.5, -0.5];
+
 /// `J0(β, η)`: maps platform rates `q̇1 = [ẋ, ẏ, θ̇b]` to drive rates
 /// `ζ̇ = [φ̇1, η̇1, φ̇2, η̇2, φ̇3, η̇3]`, eq. (1)–(2).
 pub type WheelJacobian = SMatrix<f64, 6, 3>;
@@ -51,11 +55,15 @@ pub fn steering_angles(zeta: &[f64; 6]) -> [f64; 3] {
 ///
 /// Real-time safe: no allocation.
 pub fn wheel_jacobian(w: &WheelParams, theta_b: f64, eta: &[f64; 3]) -> WheelJacobian {
-    let beta = wheel_headings(theta_b, eta);
+    // β_i = η_i + α_i + θb: sin/cos by the addition formulas from those of
+    // η_i and of θb + α_i (constant α_i), four sin_cos calls instead of six.
+    let (st, ct) = theta_b.sin_cos();
     let mut j = WheelJacobian::zeros();
     for i in 0..3 {
-        let (sb, cb) = beta[i].sin_cos();
+        let (sa, ca) = (ALPHA_SIN[i], ALPHA_COS[i]);
+        let (sta, cta) = (st * ca + ct * sa, ct * ca - st * sa);
         let (se, ce) = eta[i].sin_cos();
+        let (sb, cb) = (se * cta + ce * sta, ce * cta - se * sta);
         j[(2 * i, 0)] = -cb / w.r;
         j[(2 * i, 1)] = -sb / w.r;
         j[(2 * i, 2)] = -w.big_d / w.r * se;
@@ -154,6 +162,25 @@ mod tests {
     fn geometric_wheel_model_agrees_with_eq_2_at_a_fixed_pose() {
         check_rolling([2.0, 2.0, 0.5], [0.0, 0.0, 0.0], [1.0, -0.5, 0.3]);
         check_rolling([0.0, 0.0, 0.0], [0.3, -1.2, 2.0], [0.0, 0.0, 1.0]);
+    }
+
+    #[test]
+    fn alpha_tables_match_alpha() {
+        for i in 0..3 {
+            assert!((ALPHA_SIN[i] - ALPHA[i].sin()).abs() < 1e-15);
+            assert!((ALPHA_COS[i] - ALPHA[i].cos()).abs() < 1e-15);
+        }
+        // The addition-formula J0 equals the direct evaluation of eq. (2).
+        let w = wheels();
+        let (th, eta) = (0.7, [0.1, -2.4, 1.3]);
+        let j = wheel_jacobian(&w, th, &eta);
+        let beta = wheel_headings(th, &eta);
+        for i in 0..3 {
+            assert!((j[(2 * i, 0)] + beta[i].cos() / w.r).abs() < 1e-12);
+            assert!((j[(2 * i, 1)] + beta[i].sin() / w.r).abs() < 1e-12);
+            assert!((j[(2 * i + 1, 0)] - beta[i].sin() / w.d).abs() < 1e-12);
+            assert!((j[(2 * i + 1, 1)] + beta[i].cos() / w.d).abs() < 1e-12);
+        }
     }
 
     #[test]
