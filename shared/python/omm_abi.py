@@ -135,9 +135,6 @@ class PlantState(ctypes.Structure):
         ("_pad", _u32),
     ]
 
-    #: The ABI type name, identical in every language binding.
-    TYPE_NAME = "omm::PlantState.v1"
-
     @staticmethod
     def type_name() -> str:
         """The ABI type name iceoryx2 matches against the Rust ``#[type_name]``."""
@@ -194,9 +191,6 @@ class Command(ctypes.Structure):
         ("mode", _u32),
         ("_pad", _u32),
     ]
-
-    #: The ABI type name, identical in every language binding.
-    TYPE_NAME = "omm::Command.v1"
 
     @staticmethod
     def type_name() -> str:
@@ -304,9 +298,6 @@ class ControllerStatus(ctypes.Structure):
         ("_pad", _u32),
     ]
 
-    #: The ABI type name, identical in every language binding.
-    TYPE_NAME = "omm::ControllerStatus.v1"
-
     @staticmethod
     def type_name() -> str:
         """The ABI type name iceoryx2 matches against the Rust ``#[type_name]``."""
@@ -329,29 +320,30 @@ _ROBOT_NAME = re.compile(r"[A-Za-z0-9_-]+")
 def validate_robot_name(name: str) -> None:
     """Checks a robot name: 1..=64 characters of ``[A-Za-z0-9_-]``.
 
-    Raises ``ValueError`` with the same message as the Rust check.
+    Raises ``ValueError`` with the same message as the Rust check. The length
+    is counted in bytes of UTF-8, like Rust's ``str::len``.
     """
     if len(name) == 0 or len(name.encode("utf-8")) > MAX_ROBOT_NAME_LEN:
         raise ValueError(
             f"robot name '{name}' must have 1..={MAX_ROBOT_NAME_LEN} characters"
         )
-    if _ROBOT_NAME.fullmatch(name) is None or not name.isascii():
+    if _ROBOT_NAME.fullmatch(name) is None:
         raise ValueError(
             f"robot name '{name}' may contain only letters, digits, '_' and '-'"
         )
 
 
-def state_service(robot: str = DEFAULT_ROBOT) -> str:
+def state_service(robot: str) -> str:
     """``omm/<robot>/state``: ``PlantState`` publish-subscribe and its event service."""
     return f"omm/{robot}/state"
 
 
-def command_service(robot: str = DEFAULT_ROBOT) -> str:
+def command_service(robot: str) -> str:
     """``omm/<robot>/command``: ``Command`` publish-subscribe (max_publishers = 1) and its event service."""
     return f"omm/{robot}/command"
 
 
-def status_service(robot: str = DEFAULT_ROBOT) -> str:
+def status_service(robot: str) -> str:
     """``omm/<robot>/status``: ``ControllerStatus`` publish-subscribe and its event service."""
     return f"omm/{robot}/status"
 
