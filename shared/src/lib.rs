@@ -7,7 +7,9 @@ pub mod abi;
 pub mod dynamics;
 pub mod ipc;
 pub mod kinematics;
+pub mod latency;
 pub mod params;
+pub mod rt;
 pub mod scenario;
 pub mod trajlog;
 
