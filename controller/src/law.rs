@@ -201,7 +201,9 @@ impl ArmLaw {
     }
 
     /// One control step from `state` at trajectory time `t` [s] (the state's
-    /// `sim_time_ns`). Returns a `Run` command with `state_seq` set; the
+    /// `sim_time_ns`). Calling it again with the same state (same `t`)
+    /// does not advance the learning law or the acceleration filter, so
+    /// repeated calls return the same command. Returns a `Run` command with `state_seq` set; the
     /// caller fills `seq`, `stamp_ns` and `valid_until_ns`.
     ///
     /// Real-time safe: no allocation, no lock.
@@ -243,9 +245,13 @@ impl ArmLaw {
 
         // q̈2 estimate: first-order-filtered difference of the measured rates.
         let qd2 = qd.fixed_rows::<3>(3).into_owned();
-        let dt = match self.prev_time {
-            Some(tp) => (t - tp).clamp(0.0, 10.0 * self.cfg.period_s),
-            None => 0.0,
+        // Time step since the previous state used; on the first step (or after
+        // a reset) one nominal period. A repeated state (same time, as when
+        // the realtime loop finds no newer sample) gives 0: no learning step,
+        // no new acceleration estimate.
+        let (dt, first) = match self.prev_time {
+            Some(tp) => ((t - tp).clamp(0.0, 10.0 * self.cfg.period_s), false),
+            None => (0.0, true),
         };
         if dt > 0.0 {
             let raw = (qd2 - self.prev_qd2) / dt;
@@ -273,8 +279,10 @@ impl ArmLaw {
             x.fixed_rows_mut::<3>(0).copy_from(&e2);
             x.fixed_rows_mut::<3>(3).copy_from(&ed2);
             let s = self.btp * x;
-            let step = if dt > 0.0 { dt } else { self.cfg.period_s };
-            rbf.learn(&s, step, self.cfg.learning_sign);
+            let step = if first { self.cfg.period_s } else { dt };
+            if step > 0.0 {
+                rbf.learn(&s, step, self.cfg.learning_sign);
+            }
             w_norm = rbf.weight_norm();
         }
 
@@ -305,5 +313,134 @@ impl ArmLaw {
             mode: MODE_RUN,
             _pad: 0,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use omm_shared::scenario::Scenario;
+
+    fn law(kind: ControllerKind) -> ArmLaw {
+        let s = Scenario::paper();
+        ArmLaw::new(LawConfig::new(kind, &s.controller, &s.trajectory, s.period_s).unwrap())
+            .unwrap()
+    }
+
+    fn state() -> PlantState {
+        let mut st = PlantState::zeroed();
+        st.seq = 1;
+        st.q = [2.0, 2.0, 0.5, 1.0, 1.0, 1.0];
+        st
+    }
+
+    #[test]
+    fn a_repeated_state_does_not_advance_learning() {
+        let mut l = law(ControllerKind::Ahc);
+        let st = state();
+        l.update(&st, 0.0);
+        let mut st2 = st;
+        st2.seq = 2;
+        st2.sim_time_ns = 1_000_000;
+        l.update(&st2, 1e-3);
+        let w1 = l.diagnostics().w_norm;
+        assert!(w1 > 0.0);
+        // Repeats of the same state: no further learning, identical commands.
+        let c2 = l.update(&st2, 1e-3);
+        let c3 = l.update(&st2, 1e-3);
+        assert_eq!(l.diagnostics().w_norm, w1);
+        assert_eq!(c2.arm_torque, c3.arm_torque);
+    }
+
+    #[test]
+    fn ctc_torque_is_the_hand_assembled_eq_14() {
+        // At rest, with q̇ = 0: [Cq̇]arm = 0, so τ0 = M22 (q̈2d + kd2 q̇2d + kp2 e2) + M21 a1
+        // with a1 = q̈1d + kp1 q̇1d.
+        let mut l = law(ControllerKind::Ctc);
+        let st = state();
+        let t = 2.0;
+        let cmd = l.update(&st, t);
+        let s = Scenario::paper();
+        let d = s.trajectory.eval(t);
+        let m = Model::new(&omm_shared::RobotParams::nominal()).mass_matrix(&Vector6::from(st.q));
+        let m22 = arm_block(&m);
+        let m21 = coupling_block(&m);
+        let e2 = Vector3::new(d.q[3] - 1.0, d.q[4] - 1.0, d.q[5] - 1.0);
+        let ed2 = Vector3::new(d.qd[3], d.qd[4], d.qd[5]);
+        let a2 = Vector3::new(d.qdd[3], d.qdd[4], d.qdd[5]);
+        let a1 = Vector3::new(d.qdd[0], d.qdd[1], d.qdd[2])
+            + 5.0 * Vector3::new(d.qd[0], d.qd[1], d.qd[2]);
+        let tau = m22 * (a2 + 8.0 * ed2 + 19.0 * e2) + m21 * a1;
+        for i in 0..3 {
+            assert!(
+                (cmd.arm_torque[i] - tau[i]).abs() < 1e-9,
+                "{:?} vs {tau}",
+                cmd.arm_torque
+            );
+        }
+        // Platform: u1 = J0 (q̇1d + kp1 e1).
+        let j0 = wheel_jacobian(
+            &omm_shared::RobotParams::nominal().wheels,
+            st.q[2],
+            &[0.0; 3],
+        );
+        let v1 = Vector3::new(
+            d.qd[0] + 5.0 * (d.q[0] - 2.0),
+            d.qd[1] + 5.0 * (d.q[1] - 2.0),
+            d.qd[2] + 5.0 * (d.q[2] - 0.5),
+        );
+        let u1 = j0 * v1;
+        for i in 0..6 {
+            assert!((cmd.wheel_rate[i] - u1[i]).abs() < 1e-9);
+        }
+    }
+
+    #[test]
+    fn limits_clamp_torque_and_scale_wheel_rates() {
+        let mut s = Scenario::paper();
+        s.controller.torque_limit = [1.0, 1.0, 1.0];
+        s.controller.wheel_rate_limit = 2.0;
+        let mut l = ArmLaw::new(
+            LawConfig::new(
+                ControllerKind::Ahc,
+                &s.controller,
+                &s.trajectory,
+                s.period_s,
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let cmd = l.update(&state(), 0.0);
+        assert!(cmd.arm_torque.iter().all(|t| t.abs() <= 1.0));
+        let peak = cmd.wheel_rate.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!((peak - 2.0).abs() < 1e-12, "{peak}");
+    }
+
+    #[test]
+    fn bad_gains_are_refused_with_the_field_name() {
+        let mut s = Scenario::paper();
+        s.controller.q = omm_shared::scenario::GainSpec::Scalar(400.0);
+        let cfg = LawConfig::new(
+            ControllerKind::Ahc,
+            &s.controller,
+            &s.trajectory,
+            s.period_s,
+        )
+        .unwrap();
+        let e = ArmLaw::new(cfg).unwrap_err().to_string();
+        assert!(
+            e.contains("controller.kp2/kd2/q") && e.contains("no stabilising"),
+            "{e}"
+        );
+        s.controller.kd2 = omm_shared::scenario::GainSpec::Scalar(-1.0);
+        let e = LawConfig::new(
+            ControllerKind::Ahc,
+            &s.controller,
+            &s.trajectory,
+            s.period_s,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("controller.kd2"), "{e}");
     }
 }
