@@ -1,0 +1,887 @@
+//! The bridge runtime: everything a plant process does besides the physics —
+//! timing, the ABI v1 samples over iceoryx2, command staleness, the safe
+//! state, the status bits and the round-trip measurement — over a small
+//! [`Backend`] trait. The simulator of [`crate::sim`] is the built-in backend
+//! ([`SimBackend`]); a hardware bridge written in Rust needs only a new
+//! backend (see [`Backend`]).
+//!
+//! # Per period (DESIGN.md sections 3 and 4)
+//!
+//! 1. Take the newest command.
+//! 2. Judge it ([`judge`]): none, `Hold`, past `valid_until_ns` (realtime
+//!    only), an unknown mode or a non-finite value ⇒ the safe state
+//!    ([`Actuation::SAFE`]: wheel rates 0, arm torque 0) and status bit 0
+//!    ([`STATUS_SAFE_STATE`]); otherwise apply it.
+//! 3. [`Backend::write`] the actuation, [`Backend::advance`] one period,
+//!    [`Backend::read`] the new state.
+//! 4. Publish it: `seq` +1 (the first published state, the initial one, has
+//!    seq 1), `stamp_ns` = `CLOCK_MONOTONIC` now, `applied_command_seq` = the
+//!    seq of the command obeyed during that step (also a `Hold`), 0 when none
+//!    was (no command, stale, invalid, lockstep timeout).
+//!
+//! # Modes
+//!
+//! * [`Mode::Realtime`]: free-runs on absolute deadlines
+//!   ([`rt::sleep_until`]); a late wake-up skips the missed periods and counts
+//!   them as overruns (it never bursts to catch up). The backend advances one
+//!   period per executed tick, so after overruns the simulated clock lags the
+//!   wall clock by `overruns × period`. The newest command stays in force
+//!   until its `valid_until_ns`.
+//! * [`Mode::Lockstep`]: publishes state `k`, then waits (`ppoll` on the
+//!   command event) for the command with `state_seq == k`, discarding older
+//!   ones. Without an answer within `lockstep_timeout_ns` (wall clock) it
+//!   applies the safe state for that step and counts a lockstep timeout.
+//!   `valid_until_ns` is not checked in this mode: the command is for exactly
+//!   the step that follows, in simulated time, and the timeout takes the
+//!   place of the wall-clock validity. Before the first state, and whenever
+//!   the command service has no publisher (the controller left), the plant
+//!   pauses — simulated time stands still, nothing is counted — and
+//!   re-publishes its current state when a controller (re)appears.
+//!
+//! # Round trip
+//!
+//! The publish stamp of each state is kept in a preallocated ring indexed by
+//! seq ([`StampRing`]); the first command received for state `k` records
+//! `receive time − publish stamp of k`. In realtime mode a command is
+//! received at the plant's next tick, so the round trip includes the phase
+//! between the two 1 kHz clocks (up to one period). A command whose
+//! `state_seq` was never published (0, or ahead of the last published seq)
+//! is counted in `unmatched_commands`.
+//!
+//! # Real-time safety
+//!
+//! [`Bridge::run`] allocates, locks, formats and logs nothing in its loop
+//! (the histogram and the ring are preallocated; iceoryx2 0.9.3's send,
+//! receive and the `ppoll` wait do not allocate in steady state). Set-up
+//! ([`Bridge::new`]) and the outputs ([`write_outputs`]) are not real-time
+//! safe.
+
+use crate::sim::{Actuation, SimPlant};
+use iceoryx2::prelude::*;
+use omm_shared::abi::{
+    command_service, qos, state_service, Command, PlantState, MODE_HOLD, MODE_RUN,
+    STATUS_SAFE_STATE, STATUS_SIMULATED,
+};
+use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Sender};
+use omm_shared::latency::LatencyHistogram;
+use omm_shared::rt;
+use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
+use std::fmt;
+use std::path::Path;
+use std::time::Duration;
+
+/// The device side of a bridge: a simulator or the robot's drivers.
+///
+/// The runtime calls, every period and in this order: [`write`](Self::write)
+/// (the actuation for the coming period, already judged: a stale or invalid
+/// command arrives here as [`Actuation::SAFE`]), [`advance`](Self::advance)
+/// and [`read`](Self::read); it then publishes the state. Before the first
+/// period it calls `read` once for the initial state; on shutdown it calls
+/// `write(&Actuation::SAFE)`.
+///
+/// All four methods run inside the loop and must be **real-time safe: no
+/// allocation, no lock, no blocking call longer than a fraction of the
+/// period.** A hardware backend typically writes to its drivers in `write`
+/// (e.g. EtherCAT PDOs or CAN frames), does nothing in `advance` (time passes
+/// by itself) and reads encoders in `read`.
+///
+/// ```no_run
+/// use omm_plant::bridge::Backend;
+/// use omm_plant::Actuation;
+/// use omm_shared::abi::PlantState;
+///
+/// struct MyRobot { /* driver handles */ }
+///
+/// impl Backend for MyRobot {
+///     fn read(&mut self, out: &mut PlantState) {
+///         // out.sim_time_ns = hardware clock; out.q, qd, wheel, wheel_rate = encoders.
+///     }
+///     fn write(&mut self, act: &Actuation) {
+///         // send act.wheel_rate to the six wheel servos, act.arm_torque to the arm.
+///     }
+///     fn status_bits(&self) -> u32 {
+///         0 // or STATUS_ESTOP / STATUS_ACTUATOR_FAULT from the drives
+///     }
+/// }
+/// ```
+pub trait Backend {
+    /// Fills the measured fields of `out`: `sim_time_ns` (the backend's
+    /// clock: simulated, or the hardware's), `q`, `qd`, `wheel`, `wheel_rate`.
+    /// `seq`, `stamp_ns`, `applied_command_seq` and `status` are the
+    /// runtime's (status is [`status_bits`](Self::status_bits) plus the safe
+    /// bit).
+    fn read(&mut self, out: &mut PlantState);
+
+    /// Applies `act` for the coming period.
+    fn write(&mut self, act: &Actuation);
+
+    /// Lets one period of `period_ns` pass: simulators step their model;
+    /// hardware does nothing (the default).
+    fn advance(&mut self, period_ns: u64) {
+        let _ = period_ns;
+    }
+
+    /// Status bits the device contributes ([`omm_shared::abi::STATUS_ESTOP`],
+    /// [`omm_shared::abi::STATUS_ACTUATOR_FAULT`], [`STATUS_SIMULATED`]).
+    /// Default 0.
+    fn status_bits(&self) -> u32 {
+        0
+    }
+}
+
+/// The built-in backend: the simulated actual robot of [`crate::sim`].
+#[derive(Debug, Clone)]
+pub struct SimBackend {
+    plant: SimPlant,
+    act: Actuation,
+}
+
+impl SimBackend {
+    /// The simulator of a scenario's `[plant]` and `[initial]` sections at
+    /// `period_s` (the period `advance` is called with).
+    pub fn new(
+        spec: &PlantSpec,
+        initial: &InitialState,
+        period_s: f64,
+    ) -> Result<Self, ScenarioError> {
+        Ok(Self {
+            plant: SimPlant::new(spec, initial, period_s)?,
+            act: Actuation::SAFE,
+        })
+    }
+
+    /// The simulator.
+    pub fn plant(&self) -> &SimPlant {
+        &self.plant
+    }
+}
+
+impl Backend for SimBackend {
+    fn read(&mut self, out: &mut PlantState) {
+        self.plant.measure(out);
+    }
+
+    fn write(&mut self, act: &Actuation) {
+        self.act = *act;
+    }
+
+    /// Steps the simulator one period (the period it was built with; a
+    /// different `period_ns` is not supported and ignored).
+    fn advance(&mut self, _period_ns: u64) {
+        self.plant.step(&self.act);
+    }
+
+    fn status_bits(&self) -> u32 {
+        STATUS_SIMULATED
+    }
+}
+
+/// Timing mode (DESIGN.md section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Free-run at the period on absolute deadlines.
+    Realtime,
+    /// Publish state k, wait for the command for state k, step.
+    Lockstep,
+}
+
+impl Mode {
+    /// `realtime` or `lockstep`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "realtime" => Some(Self::Realtime),
+            "lockstep" => Some(Self::Lockstep),
+            _ => None,
+        }
+    }
+
+    /// The name used on the command line and in summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Realtime => "realtime",
+            Self::Lockstep => "lockstep",
+        }
+    }
+}
+
+/// Run-time parameters of a bridge.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BridgeConfig {
+    /// Robot name in the service names `omm/<robot>/…` (default `robot0`).
+    pub robot: String,
+    /// Timing mode (default realtime).
+    pub mode: Mode,
+    /// Period [ns] (default 1_000_000); 10_000..=100_000_000.
+    pub period_ns: u64,
+    /// Run length [ns]: wall time in realtime, simulated time in lockstep;
+    /// `None` (default): until the stop flag is raised.
+    pub duration_ns: Option<u64>,
+    /// Lockstep: wall-clock wait for the command of each state [ns]
+    /// (default 1_000_000_000); ≥ 1_000.
+    pub lockstep_timeout_ns: u64,
+}
+
+impl BridgeConfig {
+    /// The defaults for `robot`.
+    pub fn new(robot: &str, mode: Mode) -> Self {
+        Self {
+            robot: robot.to_string(),
+            mode,
+            period_ns: 1_000_000,
+            duration_ns: None,
+            lockstep_timeout_ns: 1_000_000_000,
+        }
+    }
+
+    /// Checks every field; the error names it and its range.
+    pub fn validate(&self) -> Result<(), BridgeError> {
+        omm_shared::abi::validate_robot_name(&self.robot)
+            .map_err(|m| BridgeError::Config(format!("robot: {m}")))?;
+        if !(10_000..=100_000_000).contains(&self.period_ns) {
+            return Err(BridgeError::Config(format!(
+                "period_ns = {} must be in 10000..=100000000",
+                self.period_ns
+            )));
+        }
+        if self.lockstep_timeout_ns < 1_000 {
+            return Err(BridgeError::Config(format!(
+                "lockstep_timeout_ns = {} must be ≥ 1000",
+                self.lockstep_timeout_ns
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// Why a bridge could not start.
+#[derive(Debug, Clone, PartialEq)]
+pub enum BridgeError {
+    /// A configuration field out of range.
+    Config(String),
+    /// iceoryx2 set-up failed (names the service).
+    Ipc(IpcError),
+}
+
+impl fmt::Display for BridgeError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Config(m) => f.write_str(m),
+            Self::Ipc(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for BridgeError {}
+
+impl From<IpcError> for BridgeError {
+    fn from(e: IpcError) -> Self {
+        Self::Ipc(e)
+    }
+}
+
+/// What the runtime makes of the command in force.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Apply it.
+    Apply,
+    /// No command yet ⇒ safe state.
+    NoCommand,
+    /// `mode == Hold` (or an unknown mode) ⇒ safe state.
+    Hold,
+    /// `now > valid_until_ns` ⇒ safe state.
+    Stale,
+    /// A non-finite wheel rate or torque ⇒ safe state.
+    NonFinite,
+}
+
+/// Judges the command in force at `now_ns` (DESIGN.md section 4);
+/// `check_expiry = false` skips the `valid_until_ns` test (lockstep).
+///
+/// Real-time safe: no allocation.
+pub fn judge(cmd: Option<&Command>, now_ns: u64, check_expiry: bool) -> Verdict {
+    let Some(c) = cmd else {
+        return Verdict::NoCommand;
+    };
+    if c.mode == MODE_HOLD || c.mode != MODE_RUN {
+        Verdict::Hold
+    } else if check_expiry && now_ns > c.valid_until_ns {
+        Verdict::Stale
+    } else if !c.is_finite() {
+        Verdict::NonFinite
+    } else {
+        Verdict::Apply
+    }
+}
+
+/// Publish stamps of the last `N` states, indexed by seq (preallocated).
+#[derive(Debug)]
+pub struct StampRing {
+    seq: Box<[u64]>,
+    stamp: Box<[u64]>,
+    answered: Box<[bool]>,
+    mask: u64,
+    last: u64,
+}
+
+/// What a command's `state_seq` refers to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Link {
+    /// The first command for that state: the round trip [ns].
+    First(u64),
+    /// Another command for a state already answered.
+    Repeat,
+    /// A published state too old to be in the ring.
+    Old,
+    /// A seq never published (0 or ahead of the last one).
+    Unmatched,
+}
+
+impl StampRing {
+    /// A ring of `capacity` (rounded up to a power of two) entries.
+    pub fn new(capacity: usize) -> Self {
+        let n = capacity.max(2).next_power_of_two();
+        Self {
+            seq: vec![0; n].into_boxed_slice(),
+            stamp: vec![0; n].into_boxed_slice(),
+            answered: vec![false; n].into_boxed_slice(),
+            mask: n as u64 - 1,
+            last: 0,
+        }
+    }
+
+    /// Records the publish stamp of state `seq`. Real-time safe.
+    pub fn published(&mut self, seq: u64, stamp_ns: u64) {
+        let i = (seq & self.mask) as usize;
+        self.seq[i] = seq;
+        self.stamp[i] = stamp_ns;
+        self.answered[i] = false;
+        self.last = self.last.max(seq);
+    }
+
+    /// The last published seq (0 before the first).
+    pub fn last(&self) -> u64 {
+        self.last
+    }
+
+    /// Links a command for `state_seq` received at `now_ns`. Real-time safe.
+    pub fn link(&mut self, state_seq: u64, now_ns: u64) -> Link {
+        if state_seq == 0 || state_seq > self.last {
+            return Link::Unmatched;
+        }
+        let i = (state_seq & self.mask) as usize;
+        if self.seq[i] != state_seq {
+            return Link::Old;
+        }
+        if self.answered[i] {
+            return Link::Repeat;
+        }
+        self.answered[i] = true;
+        Link::First(now_ns.saturating_sub(self.stamp[i]))
+    }
+}
+
+/// Counters of a run (all reported in `plant/summary.json`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct BridgeStats {
+    /// Periods executed (realtime: ticks; lockstep: states answered by a
+    /// command or a timeout).
+    pub cycles: u64,
+    /// Realtime: missed periods, skipped (never caught up).
+    pub overruns: u64,
+    /// Periods run in the safe state (any reason).
+    pub safe_state_cycles: u64,
+    /// Periods in which the command in force was past its `valid_until_ns`.
+    pub stale_commands: u64,
+    /// Periods in safe state because the command was `Hold` (or an unknown mode).
+    pub hold_commands: u64,
+    /// Periods in safe state because the command had a non-finite value.
+    pub non_finite_commands: u64,
+    /// Commands taken from the command service.
+    pub commands_received: u64,
+    /// Commands whose `state_seq` was never published (must stay 0).
+    pub unmatched_commands: u64,
+    /// Lockstep: commands for older states, discarded.
+    pub discarded_commands: u64,
+    /// Lockstep: states not answered within the timeout (stepped in safe state).
+    pub lockstep_timeouts: u64,
+    /// Lockstep: pauses because no controller was connected.
+    pub peer_waits: u64,
+    /// States published.
+    pub states_published: u64,
+    /// Failed sends (iceoryx2 errors; counted, never fatal).
+    pub send_errors: u64,
+}
+
+/// Everything a finished run reports.
+#[derive(Debug)]
+pub struct BridgeReport {
+    /// Mode of the run.
+    pub mode: Mode,
+    /// Robot name.
+    pub robot: String,
+    /// Period [ns].
+    pub period_ns: u64,
+    /// The counters.
+    pub stats: BridgeStats,
+    /// Round trip: state publish → its first command received [ns].
+    pub round_trip: LatencyHistogram,
+    /// Backend time at the end [s] (`sim_time_ns` of the last state).
+    pub sim_time_s: f64,
+    /// Wall time of the loop [s].
+    pub wall_s: f64,
+}
+
+/// Ring size: 4096 states (4 s at 1 kHz) of round-trip bookkeeping.
+const RING: usize = 4096;
+/// Lockstep: longest single `ppoll` while waiting, so the stop flag and the
+/// peer's presence are checked regularly [ns].
+const WAIT_SLICE_NS: u64 = 20_000_000;
+
+type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
+type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
+
+/// Second handles on the services, only to see who is connected (lockstep
+/// pauses while no controller is).
+struct Presence {
+    cmd: PubSubFactory<Command>,
+    state: PubSubFactory<PlantState>,
+    state_event: EventFactory,
+}
+
+impl Presence {
+    fn open(node: &Node<Ipc>, robot: &str) -> Result<Self, IpcError> {
+        let name = |s: &str| {
+            ServiceName::new(s).map_err(|e| IpcError::Other {
+                context: format!("service name '{s}'"),
+                detail: format!("{e:?}"),
+            })
+        };
+        let fail = |s: &str, e: &dyn fmt::Debug| IpcError::Other {
+            context: format!("{s}: opening the service"),
+            detail: format!("{e:?}"),
+        };
+        let (c, s) = (command_service(robot), state_service(robot));
+        let cmd = node
+            .service_builder(&name(&c)?)
+            .publish_subscribe::<Command>()
+            .open()
+            .map_err(|e| fail(&c, &e))?;
+        let state = node
+            .service_builder(&name(&s)?)
+            .publish_subscribe::<PlantState>()
+            .open()
+            .map_err(|e| fail(&s, &e))?;
+        let state_event = node
+            .service_builder(&name(&s)?)
+            .event()
+            .open()
+            .map_err(|e| fail(&s, &e))?;
+        Ok(Self {
+            cmd,
+            state,
+            state_event,
+        })
+    }
+}
+
+/// A bridge: a [`Backend`] behind the ABI v1 services of one robot.
+pub struct Bridge<B: Backend> {
+    cfg: BridgeConfig,
+    backend: B,
+    state_tx: Sender<PlantState>,
+    cmd_rx: Receiver<Command>,
+    presence: Presence,
+    state: PlantState,
+    last_cmd: Option<Command>,
+    ring: StampRing,
+    stats: BridgeStats,
+    round_trip: LatencyHistogram,
+    // Declared last: dropped after the ports.
+    _state_ch: Channel<PlantState>,
+    _cmd_ch: Channel<Command>,
+    _node: Node<Ipc>,
+}
+
+impl<B: Backend> fmt::Debug for Bridge<B> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Bridge")
+            .field("cfg", &self.cfg)
+            .field("stats", &self.stats)
+            .finish()
+    }
+}
+
+impl<B: Backend> Bridge<B> {
+    /// Cleans dead nodes, creates the node `omm-plant-<robot>`, opens
+    /// `omm/<robot>/state` (publisher) and `omm/<robot>/command`
+    /// (subscriber; the service is opened with `max_publishers = 1`, so a
+    /// second controller cannot join) and preallocates everything.
+    ///
+    /// Not real-time safe.
+    pub fn new(cfg: BridgeConfig, backend: B) -> Result<Self, BridgeError> {
+        cfg.validate()?;
+        ipc::init_logging();
+        let icfg = ipc::config()?;
+        ipc::cleanup_dead_nodes(&icfg);
+        let node = ipc::create_node(&format!("omm-plant-{}", cfg.robot), &icfg)?;
+        let state_ch =
+            Channel::<PlantState>::open(&node, &state_service(&cfg.robot), qos::MAX_PUBLISHERS)?;
+        let cmd_name = command_service(&cfg.robot);
+        let cmd_ch = Channel::<Command>::open(&node, &cmd_name, qos::COMMAND_MAX_PUBLISHERS)?;
+        let state_tx = state_ch.sender()?;
+        let cmd_rx = cmd_ch.receiver()?;
+        let presence = Presence::open(&node, &cfg.robot)?;
+        Ok(Self {
+            cfg,
+            backend,
+            state_tx,
+            cmd_rx,
+            presence,
+            state: PlantState::zeroed(),
+            last_cmd: None,
+            ring: StampRing::new(RING),
+            stats: BridgeStats::default(),
+            round_trip: LatencyHistogram::new(),
+            _state_ch: state_ch,
+            _cmd_ch: cmd_ch,
+            _node: node,
+        })
+    }
+
+    /// The backend.
+    pub fn backend(&self) -> &B {
+        &self.backend
+    }
+
+    /// The counters so far.
+    pub fn stats(&self) -> &BridgeStats {
+        &self.stats
+    }
+
+    /// Runs until `stop()` returns true (e.g. [`rt::stop_requested`]) or the configured duration has passed;
+    /// on the way out the backend gets the safe state.
+    ///
+    /// Real-time safe inside the loop: no allocation, lock, format or log.
+    pub fn run(mut self, stop: &impl Fn() -> bool) -> BridgeReport {
+        let t0 = monotonic_ns();
+        match self.cfg.mode {
+            Mode::Realtime => self.run_realtime(stop),
+            Mode::Lockstep => self.run_lockstep(stop),
+        }
+        let wall_ns = monotonic_ns().saturating_sub(t0);
+        self.backend.write(&Actuation::SAFE);
+        BridgeReport {
+            mode: self.cfg.mode,
+            robot: self.cfg.robot.clone(),
+            period_ns: self.cfg.period_ns,
+            stats: self.stats,
+            round_trip: self.round_trip,
+            sim_time_s: self.state.sim_time_ns as f64 * 1e-9,
+            wall_s: wall_ns as f64 * 1e-9,
+        }
+    }
+
+    /// Reads the backend and publishes the state with the next seq.
+    fn publish(&mut self, applied_command_seq: u64, safe: bool) {
+        self.backend.read(&mut self.state);
+        self.state.seq += 1;
+        self.state.applied_command_seq = applied_command_seq;
+        self.state.status = self.backend.status_bits() | if safe { STATUS_SAFE_STATE } else { 0 };
+        self.state._pad = 0;
+        self.state.stamp_ns = monotonic_ns();
+        self.ring.published(self.state.seq, self.state.stamp_ns);
+        if self.state_tx.send(&self.state).is_err() {
+            self.stats.send_errors += 1;
+        }
+        self.stats.states_published += 1;
+    }
+
+    /// Re-sends the current state unchanged (a controller just connected).
+    fn republish(&mut self) {
+        if self.state_tx.send(&self.state).is_err() {
+            self.stats.send_errors += 1;
+        }
+    }
+
+    /// Books a received command; returns its link to the published states.
+    fn on_command(&mut self, cmd: &Command, now_ns: u64) -> Link {
+        self.stats.commands_received += 1;
+        let link = self.ring.link(cmd.state_seq, now_ns);
+        match link {
+            Link::First(rtt) => self.round_trip.record(rtt),
+            Link::Unmatched => self.stats.unmatched_commands += 1,
+            Link::Repeat | Link::Old => {}
+        }
+        link
+    }
+
+    /// The actuation for a verdict, with the counters and the applied seq.
+    fn decide(&mut self, cmd: Option<&Command>, verdict: Verdict) -> (Actuation, u64, bool) {
+        match verdict {
+            Verdict::Apply => {
+                let c = cmd.expect("Apply implies a command");
+                (Actuation::from_command(c), c.seq, false)
+            }
+            v => {
+                self.stats.safe_state_cycles += 1;
+                let applied = match v {
+                    Verdict::Hold => {
+                        self.stats.hold_commands += 1;
+                        cmd.map_or(0, |c| c.seq)
+                    }
+                    Verdict::Stale => {
+                        self.stats.stale_commands += 1;
+                        0
+                    }
+                    Verdict::NonFinite => {
+                        self.stats.non_finite_commands += 1;
+                        0
+                    }
+                    _ => 0,
+                };
+                (Actuation::SAFE, applied, true)
+            }
+        }
+    }
+
+    fn step(&mut self, act: &Actuation, applied: u64, safe: bool) {
+        self.backend.write(act);
+        self.backend.advance(self.cfg.period_ns);
+        self.publish(applied, safe);
+        self.stats.cycles += 1;
+    }
+
+    fn run_realtime(&mut self, stop: &impl Fn() -> bool) {
+        let period = self.cfg.period_ns;
+        // The initial state (seq 1), no command applied yet.
+        self.publish(0, true);
+        let start = monotonic_ns();
+        let end = self
+            .cfg
+            .duration_ns
+            .map_or(u64::MAX, |d| start.saturating_add(d));
+        let mut next = start + period;
+        while !stop() {
+            rt::sleep_until(next);
+            let now = monotonic_ns();
+            if now >= end {
+                break;
+            }
+            if now >= next + period {
+                let missed = (now - next) / period;
+                self.stats.overruns += missed;
+                next += missed * period;
+            }
+            next += period;
+            if let Some(cmd) = self.cmd_rx.newest() {
+                self.on_command(&cmd, now);
+                // Newest wins (a restarted controller starts again at seq 1).
+                self.last_cmd = Some(cmd);
+            }
+            let cmd = self.last_cmd;
+            let verdict = judge(cmd.as_ref(), now, true);
+            let (act, applied, safe) = self.decide(cmd.as_ref(), verdict);
+            self.step(&act, applied, safe);
+        }
+    }
+
+    /// A controller is connected: someone publishes commands, and the state
+    /// service has a subscriber and a listener (so state `k` reaches it).
+    fn controller_present(&self) -> bool {
+        self.presence.cmd.dynamic_config().number_of_publishers() > 0
+            && self.presence.state.dynamic_config().number_of_subscribers() > 0
+            && self
+                .presence
+                .state_event
+                .dynamic_config()
+                .number_of_listeners()
+                > 0
+    }
+
+    /// Lockstep: waits until a controller is connected (or stop).
+    fn wait_for_peer(&mut self, stop: &impl Fn() -> bool) -> bool {
+        let mut waited = false;
+        while !self.controller_present() {
+            if stop() {
+                return false;
+            }
+            if !waited {
+                self.stats.peer_waits += 1;
+                waited = true;
+            }
+            // Nothing to wait on for a publisher appearing: poll at 1 ms
+            // (this is a pause, not the loop's timing).
+            self.cmd_rx.wait(Duration::from_millis(1));
+        }
+        if waited && self.state.seq > 0 {
+            // Give the new controller's subscriber the current state.
+            self.republish();
+        }
+        !stop()
+    }
+
+    /// Lockstep: the command for state `k`, `None` on timeout, `Err` on stop.
+    fn wait_command(&mut self, k: u64, stop: &impl Fn() -> bool) -> Result<Option<Command>, ()> {
+        let timeout = self.cfg.lockstep_timeout_ns;
+        let mut deadline = monotonic_ns().saturating_add(timeout);
+        loop {
+            if stop() {
+                return Err(());
+            }
+            if let Some(cmd) = self.cmd_rx.newest() {
+                let now = monotonic_ns();
+                self.on_command(&cmd, now);
+                if cmd.state_seq == k {
+                    return Ok(Some(cmd));
+                }
+                self.stats.discarded_commands += 1;
+            }
+            if !self.controller_present() {
+                if !self.wait_for_peer(stop) {
+                    return Err(());
+                }
+                deadline = monotonic_ns().saturating_add(timeout);
+                continue;
+            }
+            let now = monotonic_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            let slice = (deadline - now).min(WAIT_SLICE_NS);
+            self.cmd_rx.wait(Duration::from_nanos(slice));
+        }
+    }
+
+    fn run_lockstep(&mut self, stop: &impl Fn() -> bool) {
+        let end_sim = self.cfg.duration_ns.unwrap_or(u64::MAX);
+        if !self.wait_for_peer(stop) {
+            return;
+        }
+        self.publish(0, true);
+        loop {
+            let k = self.state.seq;
+            let (act, applied, safe) = match self.wait_command(k, stop) {
+                Err(()) => return,
+                Ok(Some(cmd)) => {
+                    let verdict = judge(Some(&cmd), 0, false);
+                    self.decide(Some(&cmd), verdict)
+                }
+                Ok(None) => {
+                    self.stats.lockstep_timeouts += 1;
+                    self.stats.safe_state_cycles += 1;
+                    (Actuation::SAFE, 0, true)
+                }
+            };
+            if self.state.sim_time_ns >= end_sim {
+                // The last state is answered; nothing to step into.
+                self.stats.cycles += 1;
+                return;
+            }
+            self.step(&act, applied, safe);
+        }
+    }
+}
+
+/// Writes `DIR/plant/summary.json` and `DIR/plant/round_trip.hgrm`; returns
+/// the paths written. Not real-time safe.
+pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String> {
+    let dir = dir.join("plant");
+    std::fs::create_dir_all(&dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    let s = &r.stats;
+    let summary = serde_json::json!({
+        "mode": r.mode.name(),
+        "robot": r.robot,
+        "period_ns": r.period_ns,
+        "cycles": s.cycles,
+        "overruns": s.overruns,
+        "safe_state_cycles": s.safe_state_cycles,
+        "stale_commands": s.stale_commands,
+        "hold_commands": s.hold_commands,
+        "non_finite_commands": s.non_finite_commands,
+        "commands_received": s.commands_received,
+        "unmatched_commands": s.unmatched_commands,
+        "discarded_commands": s.discarded_commands,
+        "lockstep_timeouts": s.lockstep_timeouts,
+        "peer_waits": s.peer_waits,
+        "states_published": s.states_published,
+        "send_errors": s.send_errors,
+        "latency_ns": { "round_trip": r.round_trip.percentiles() },
+        "sim_time_s": r.sim_time_s,
+        "wall_s": r.wall_s,
+    });
+    let path = dir.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).unwrap() + "\n",
+    )
+    .map_err(|e| format!("{}: {e}", path.display()))?;
+    let hgrm = dir.join("round_trip.hgrm");
+    r.round_trip
+        .write_hgrm(&hgrm)
+        .map_err(|e| format!("{}: {e}", hgrm.display()))?;
+    Ok(vec![path.display().to_string(), hgrm.display().to_string()])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(mode: u32, valid_until_ns: u64) -> Command {
+        Command {
+            seq: 7,
+            state_seq: 3,
+            valid_until_ns,
+            mode,
+            ..Command::zeroed()
+        }
+    }
+
+    #[test]
+    fn judge_follows_the_safety_semantics() {
+        assert_eq!(judge(None, 0, true), Verdict::NoCommand);
+        assert_eq!(judge(Some(&cmd(MODE_RUN, 100)), 100, true), Verdict::Apply);
+        assert_eq!(judge(Some(&cmd(MODE_RUN, 100)), 101, true), Verdict::Stale);
+        assert_eq!(judge(Some(&cmd(MODE_RUN, 100)), 101, false), Verdict::Apply);
+        assert_eq!(judge(Some(&cmd(MODE_HOLD, 100)), 0, true), Verdict::Hold);
+        assert_eq!(judge(Some(&cmd(42, 100)), 0, true), Verdict::Hold);
+        let mut c = cmd(MODE_RUN, 100);
+        c.arm_torque[1] = f64::NAN;
+        assert_eq!(judge(Some(&c), 0, true), Verdict::NonFinite);
+        c.arm_torque[1] = 0.0;
+        c.wheel_rate[4] = f64::INFINITY;
+        assert_eq!(judge(Some(&c), 0, false), Verdict::NonFinite);
+    }
+
+    #[test]
+    fn ring_links_commands_to_published_states() {
+        let mut r = StampRing::new(4);
+        assert_eq!(r.link(1, 10), Link::Unmatched);
+        for seq in 1..=6 {
+            r.published(seq, seq * 100);
+        }
+        assert_eq!(r.last(), 6);
+        assert_eq!(r.link(6, 650), Link::First(50));
+        assert_eq!(r.link(6, 700), Link::Repeat);
+        assert_eq!(r.link(5, 520), Link::First(20));
+        assert_eq!(r.link(1, 700), Link::Old, "overwritten by seq 5");
+        assert_eq!(r.link(7, 700), Link::Unmatched);
+        assert_eq!(r.link(0, 700), Link::Unmatched);
+    }
+
+    #[test]
+    fn sim_backend_steps_only_in_advance() {
+        let s = omm_shared::scenario::Scenario::paper();
+        let mut b = SimBackend::new(&s.plant, &s.initial, s.period_s).unwrap();
+        let mut st = PlantState::zeroed();
+        b.read(&mut st);
+        assert_eq!(st.sim_time_ns, 0);
+        assert_eq!(st.q, s.initial.q);
+        b.write(&Actuation::SAFE);
+        b.read(&mut st);
+        assert_eq!(st.sim_time_ns, 0);
+        b.advance(1_000_000);
+        b.read(&mut st);
+        assert_eq!(st.sim_time_ns, 1_000_000);
+        assert_eq!(b.status_bits(), STATUS_SIMULATED);
+    }
+}

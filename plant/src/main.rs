@@ -1,0 +1,176 @@
+//! `omm-plant`: the simulated robot behind the ABI v1 services of one robot
+//! (the bridge runtime of [`omm_plant::bridge`] with its built-in simulator
+//! backend).
+//!
+//! ```text
+//! omm-plant [--robot NAME] [--scenario paper|FILE] [--mode realtime|lockstep]
+//!           [--duration S] [--out DIR] [--cpu N] [--priority P]
+//!           [--lockstep-timeout S]
+//! ```
+//!
+//! `--duration` is simulated seconds in lockstep and wall seconds in
+//! realtime; without it the plant runs until SIGINT/SIGTERM. On exit it
+//! writes `DIR/plant/summary.json` and `DIR/plant/round_trip.hgrm` and exits
+//! 0. Bad arguments or a bad scenario: one line on stderr naming the argument
+//! or field, exit status 2; a failure at start-up (IPC): exit status 1.
+
+use clap::Parser;
+use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
+use omm_shared::rt;
+use omm_shared::scenario::Scenario;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// The simulated omnidirectional mobile manipulator, publishing
+/// `omm/<robot>/state` and obeying `omm/<robot>/command` (ABI v1).
+#[derive(Debug, Parser)]
+#[command(name = "omm-plant", version)]
+struct Args {
+    /// Robot name in the service names `omm/<robot>/…`.
+    #[arg(long, default_value = omm_shared::abi::DEFAULT_ROBOT)]
+    robot: String,
+    /// `paper` (Section IV, built in) or a scenario TOML file (its `[plant]`,
+    /// `[initial]` and `period_s` are used).
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// `realtime` (free-run at 1 kHz) or `lockstep` (one step per command).
+    #[arg(long, default_value = "realtime")]
+    mode: String,
+    /// Run length [s]: simulated in lockstep, wall-clock in realtime
+    /// (default: until SIGINT/SIGTERM).
+    #[arg(long, allow_negative_numbers = true)]
+    duration: Option<f64>,
+    /// Output directory: writes `DIR/plant/summary.json` and `DIR/plant/round_trip.hgrm`.
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+    /// Pin the loop to this CPU (default: no pinning).
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// SCHED_FIFO priority 1..=99, 0 = SCHED_OTHER (best effort: a refusal is a warning).
+    #[arg(long, default_value_t = 70)]
+    priority: i32,
+    /// Lockstep: wall-clock wait for each state's command before stepping in safe state [s].
+    #[arg(long, default_value_t = 1.0)]
+    lockstep_timeout: f64,
+}
+
+fn usage(message: String) -> ExitCode {
+    eprintln!("omm-plant: {message}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let args = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
+                let _ = e.print();
+                return ExitCode::SUCCESS;
+            }
+            let text = e.render().to_string();
+            let first = text.lines().next().unwrap_or("invalid arguments");
+            return usage(first.strip_prefix("error: ").unwrap_or(first).to_string());
+        }
+    };
+    let Some(mode) = Mode::parse(&args.mode) else {
+        return usage(format!(
+            "--mode: '{}' is not one of realtime, lockstep",
+            args.mode
+        ));
+    };
+    if let Err(m) = omm_shared::abi::validate_robot_name(&args.robot) {
+        return usage(format!("--robot: {m}"));
+    }
+    let duration_ns = match args.duration {
+        None => None,
+        Some(d) if d.is_finite() && d > 0.0 && d <= 1e7 => Some((d * 1e9).round() as u64),
+        Some(d) => return usage(format!("--duration: {d} must be in (0, 1e7] s")),
+    };
+    if !(0..=99).contains(&args.priority) {
+        return usage(format!(
+            "--priority: {} must be in 0..=99 (0 = SCHED_OTHER)",
+            args.priority
+        ));
+    }
+    if !(args.lockstep_timeout.is_finite()
+        && args.lockstep_timeout >= 1e-6
+        && args.lockstep_timeout <= 3600.0)
+    {
+        return usage(format!(
+            "--lockstep-timeout: {} must be in [1e-6, 3600] s",
+            args.lockstep_timeout
+        ));
+    }
+    let scenario = match Scenario::load(&args.scenario) {
+        Ok(s) => s,
+        Err(e) => return usage(format!("--scenario: {e}")),
+    };
+    let backend = match SimBackend::new(&scenario.plant, &scenario.initial, scenario.period_s) {
+        Ok(b) => b,
+        Err(e) => return usage(format!("--scenario: {e}")),
+    };
+    let mut cfg = BridgeConfig::new(&args.robot, mode);
+    cfg.period_ns = (scenario.period_s * 1e9).round() as u64;
+    cfg.duration_ns = duration_ns;
+    cfg.lockstep_timeout_ns = (args.lockstep_timeout * 1e9).round() as u64;
+    if let Err(e) = std::fs::create_dir_all(args.out.join("plant")) {
+        return usage(format!("--out: {}: {e}", args.out.display()));
+    }
+
+    if let Err(e) = rt::install_stop_handler() {
+        eprintln!("omm-plant: {e}");
+        return ExitCode::from(1);
+    }
+    let bridge = match Bridge::new(cfg, backend) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("omm-plant: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let report = rt::setup_thread(&rt::RtRequest {
+        thread_name: Some("omm-plant".into()),
+        lock_memory: true,
+        priority: args.priority,
+        cpu: args.cpu,
+        prefault_stack_kib: 256,
+    });
+    for w in report.warnings() {
+        eprintln!("omm-plant: {w}");
+    }
+    eprintln!(
+        "omm-plant: robot '{}', {} mode, scenario '{}'; real-time set-up {}",
+        args.robot,
+        mode.name(),
+        scenario.name,
+        report.one_line()
+    );
+    let result = bridge.run(&rt::stop_requested);
+    // Leave SCHED_FIFO before writing files.
+    rt::set_normal_priority();
+    match bridge::write_outputs(&args.out, &result) {
+        Ok(paths) => {
+            let s = &result.stats;
+            eprintln!(
+                "omm-plant: {} cycles, {} overruns, {} safe-state cycles, {} commands ({} unmatched), {} lockstep timeouts; {:.3} s simulated in {:.3} s",
+                s.cycles,
+                s.overruns,
+                s.safe_state_cycles,
+                s.commands_received,
+                s.unmatched_commands,
+                s.lockstep_timeouts,
+                result.sim_time_s,
+                result.wall_s
+            );
+            for p in paths {
+                eprintln!("omm-plant: wrote {p}");
+            }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("omm-plant: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
