@@ -1,6 +1,7 @@
 //! ABI v1: the fixed-layout samples exchanged over iceoryx2 (DESIGN.md section 2).
 //!
-//! Every field is little-endian native, `#[repr(C)]`, with explicit padding, SI
+//! Every field is native-endian on the 64-bit little-endian targets ABI v1 is
+//! defined for (x86_64, aarch64), `#[repr(C)]`, with explicit padding, SI
 //! units and angles in rad. Times are `CLOCK_MONOTONIC` nanoseconds unless the
 //! name starts with `sim_`. Changing a layout means a new type name (`.v2`);
 //! the offsets are asserted in this module's tests and, for C and Python, in
@@ -239,11 +240,11 @@ pub struct ControllerStatus {
     pub seq_gaps: u64,
     /// Transitions from Run to Hold.
     pub faults: u64,
-    /// `q_d − q` at the last Run cycle.
+    /// `q_d − q` at the last Run cycle [m, m, rad, rad, rad, rad].
     pub error: [f64; 6],
-    /// RBFNN output `ρ̂` (0 for CTC).
+    /// RBFNN output `ρ̂` [rad/s²] (0 for CTC).
     pub rho_hat: [f64; 3],
-    /// Frobenius norm of `Ŵ`.
+    /// Frobenius norm of `Ŵ` [rad/s², as `ρ̂`] (0 for CTC).
     pub w_norm: f64,
     /// Compute time of the last cycle [ns].
     pub compute_ns_last: u64,
@@ -303,7 +304,7 @@ pub const DEFAULT_ROBOT: &str = "robot0";
 /// Longest accepted robot name (service names must stay short and portable).
 pub const MAX_ROBOT_NAME_LEN: usize = 64;
 
-/// Checks a robot name: 1..=64 characters of `[A-Za-z0-9_-]`.
+/// Checks a robot name: 1..=64 ASCII characters of `[A-Za-z0-9_-]`.
 pub fn validate_robot_name(name: &str) -> Result<(), String> {
     if name.is_empty() || name.len() > MAX_ROBOT_NAME_LEN {
         return Err(format!(
