@@ -1,19 +1,568 @@
-//! `omm run`: the two-process pipeline (controller + plant over iceoryx2).
+//! `omm run`: the two-process pipeline — `omm-plant` and `omm-controller`
+//! over iceoryx2 — launched, waited for, stopped cleanly (also on Ctrl-C)
+//! and summarised.
 //!
-//! STUB until issue 4 lands: it says so and exits with status 2; it does not
-//! pretend to run anything.
+//! Sequence: start the plant (it runs until signalled; `--duration` of
+//! `duration + 5 s` is only a safety net), wait until it reports its
+//! services, start the controller with `--duration`, wait for it, then
+//! SIGTERM the plant (SIGKILL after 5 s). Ctrl-C (SIGINT) or SIGTERM to
+//! `omm run` SIGTERMs both children and still writes the summary.
+//!
+//! Outputs in `DIR`: the children's own files (`controller/summary.json`,
+//! `controller/trajectory.csv`, `controller/*.hgrm`, `plant/summary.json`,
+//! `plant/round_trip.hgrm`), their logs (`controller.log`, `plant.log`:
+//! stdout and stderr), the merged `summary.json` and the error plots.
 
 use crate::cli::CliError;
-use std::process::ExitCode;
+use omm_shared::rt;
+use omm_shared::scenario::{ControllerKind, Scenario};
+use serde_json::{json, Map, Value};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
 
-/// Arguments of `omm run` (none yet).
+/// Arguments of `omm run`.
 #[derive(Debug, clap::Args)]
-pub struct Args {}
+pub struct Args {
+    /// `paper` (Section IV, built in) or a scenario TOML file.
+    #[arg(long, default_value = "paper")]
+    scenario: String,
+    /// `ahc` (adaptive hybrid control) or `ctc` (computed torque, the baseline).
+    #[arg(long, default_value = "ahc")]
+    controller: String,
+    /// `realtime` (both free-run at 1 kHz) or `lockstep` (deterministic, faster than real time).
+    #[arg(long, default_value = "realtime")]
+    mode: String,
+    /// Run length [s]: wall-clock in realtime, simulated in lockstep.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    duration: f64,
+    /// Output directory (created).
+    #[arg(long, default_value = "out/run")]
+    out: PathBuf,
+    /// Robot name in the service names `omm/<robot>/…`.
+    #[arg(long, default_value = omm_shared::abi::DEFAULT_ROBOT)]
+    robot: String,
+}
 
-/// Prints that the pipeline is not built yet; exit status 2.
-pub fn run(_args: Args) -> Result<ExitCode, CliError> {
-    eprintln!(
-        "omm run: the two-process pipeline is not built yet (issue 4); meanwhile try `omm sim` / `omm model`"
+/// How long a child gets after SIGTERM before SIGKILL.
+const TERM_GRACE: Duration = Duration::from_secs(5);
+/// How long the plant gets to open its services.
+const PLANT_READY: Duration = Duration::from_secs(10);
+/// Marker the plant prints once its services are open.
+const PLANT_READY_MARK: &str = "real-time set-up";
+/// Lines of a child's log shown when it fails.
+const TAIL_LINES: usize = 15;
+
+/// A spawned child with its log file.
+struct Proc {
+    name: &'static str,
+    child: Child,
+    log: PathBuf,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    fn spawn(
+        name: &'static str,
+        exe: &Path,
+        args: &[String],
+        log: PathBuf,
+    ) -> Result<Self, CliError> {
+        let out = File::create(&log)
+            .map_err(|e| CliError::arg("--out", format!("{}: {e}", log.display())))?;
+        let err = out
+            .try_clone()
+            .map_err(|e| CliError::msg(format!("{}: {e}", log.display())))?;
+        let child = Command::new(exe)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(err)
+            .spawn()
+            .map_err(|e| CliError::msg(format!("cannot start {}: {e}", exe.display())))?;
+        Ok(Self {
+            name,
+            child,
+            log,
+            status: None,
+        })
+    }
+
+    /// Non-blocking: the exit status once the child has ended.
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            if let Ok(Some(s)) = self.child.try_wait() {
+                self.status = Some(s);
+            }
+        }
+        self.status
+    }
+
+    fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: kill(2) on our own child's pid (not yet reaped, so the
+            // pid cannot have been reused).
+            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// SIGTERM, wait up to `TERM_GRACE`, then SIGKILL. Returns the status.
+    fn stop(&mut self) -> ExitStatus {
+        if let Some(s) = self.poll() {
+            return s;
+        }
+        self.signal(libc::SIGTERM);
+        let t0 = Instant::now();
+        while t0.elapsed() < TERM_GRACE {
+            if let Some(s) = self.poll() {
+                return s;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        eprintln!(
+            "omm run: {} did not stop within {} s of SIGTERM; sending SIGKILL",
+            self.name,
+            TERM_GRACE.as_secs()
+        );
+        let _ = self.child.kill();
+        let s = self.child.wait().expect("waiting for a killed child");
+        self.status = Some(s);
+        s
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// The last lines of the child's output.
+    fn tail(&self) -> String {
+        let text = self.log_text();
+        let lines: Vec<&str> = text.lines().collect();
+        let from = lines.len().saturating_sub(TAIL_LINES);
+        lines[from..].join("\n")
+    }
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown status".into(),
+    }
+}
+
+/// `DIR_OF_THIS_EXE/<name>`, or an error telling how to build it.
+fn sibling_binary(name: &str) -> Result<PathBuf, CliError> {
+    let me =
+        std::env::current_exe().map_err(|e| CliError::msg(format!("cannot locate omm: {e}")))?;
+    let dir = me.parent().unwrap_or(Path::new("."));
+    let p = dir.join(name);
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(CliError::msg(format!(
+            "{name} not found next to {} (looked for {}); run `cargo build --release --workspace`",
+            me.display(),
+            p.display()
+        )))
+    }
+}
+
+fn read_json(path: &Path) -> Result<Value, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// `v[a][b]…`, `Null` when absent.
+fn at<'a>(v: &'a Value, path: &[&str]) -> &'a Value {
+    path.iter()
+        .fold(v, |v, k| v.get(*k).unwrap_or(&Value::Null))
+}
+
+/// The five percentiles the summary keeps (plus p99.99 and count when present).
+fn percentiles(v: &Value) -> Value {
+    let mut m = Map::new();
+    for k in ["p50", "p90", "p99", "p999", "p9999", "max", "count"] {
+        m.insert(k.into(), at(v, &[k]).clone());
+    }
+    Value::Object(m)
+}
+
+/// The merged `DIR/summary.json`.
+fn merge(
+    ctl: &Value,
+    plant: &Value,
+    args: &Args,
+    scenario: &str,
+    wall_s: f64,
+    interrupted: bool,
+) -> Value {
+    let sim_s = at(ctl, &["sim_time_s"]).as_f64().unwrap_or(args.duration);
+    let mut latency = Map::new();
+    for k in ["wake", "period", "compute", "state_age"] {
+        latency.insert(k.into(), percentiles(at(ctl, &["latency_ns", k])));
+    }
+    latency.insert(
+        "round_trip".into(),
+        percentiles(at(plant, &["latency_ns", "round_trip"])),
     );
-    Ok(ExitCode::from(2))
+    json!({
+        "mode": args.mode,
+        "controller": args.controller,
+        "scenario": scenario,
+        "robot": args.robot,
+        "duration_s": args.duration,
+        "sim_time_s": sim_s,
+        "wall_s": wall_s,
+        "speed_x_realtime": if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
+        "interrupted": interrupted,
+        "cycles": at(ctl, &["cycles"]),
+        "overruns": at(ctl, &["overruns"]),
+        "hold_cycles": at(ctl, &["hold_cycles"]),
+        "seq_gaps": at(ctl, &["seq_gaps"]),
+        "faults": at(ctl, &["faults"]),
+        "loop_allocations": at(ctl, &["loop_allocations"]),
+        "rss_kb": at(ctl, &["rss_kb"]),
+        "tracking": at(ctl, &["tracking"]),
+        "latency_ns": Value::Object(latency),
+        "plant": {
+            "cycles": at(plant, &["cycles"]),
+            "overruns": at(plant, &["overruns"]),
+            "safe_state_cycles": at(plant, &["safe_state_cycles"]),
+            "stale_commands": at(plant, &["stale_commands"]),
+            "commands_received": at(plant, &["commands_received"]),
+            "unmatched_commands": at(plant, &["unmatched_commands"]),
+            "lockstep_timeouts": at(plant, &["lockstep_timeouts"]),
+            "sim_time_s": at(plant, &["sim_time_s"]),
+            "wall_s": at(plant, &["wall_s"]),
+        },
+        "files": {
+            "controller_summary": "controller/summary.json",
+            "plant_summary": "plant/summary.json",
+            "trajectory": "controller/trajectory.csv",
+            "round_trip_hgrm": "plant/round_trip.hgrm",
+        },
+    })
+}
+
+fn num(v: &Value) -> String {
+    match v {
+        Value::Null => "-".into(),
+        Value::Number(n) => n.to_string(),
+        other => other.to_string(),
+    }
+}
+
+/// The readable summary printed at the end.
+fn print_summary(s: &Value, dir: &Path) {
+    println!(
+        "omm run: {} {}, scenario '{}', robot '{}': {:.2} s simulated in {:.2} s wall ({:.2}× real time){}",
+        at(s, &["mode"]).as_str().unwrap_or("?"),
+        at(s, &["controller"]).as_str().unwrap_or("?").to_uppercase(),
+        at(s, &["scenario"]).as_str().unwrap_or("?"),
+        at(s, &["robot"]).as_str().unwrap_or("?"),
+        at(s, &["sim_time_s"]).as_f64().unwrap_or(0.0),
+        at(s, &["wall_s"]).as_f64().unwrap_or(0.0),
+        at(s, &["speed_x_realtime"]).as_f64().unwrap_or(0.0),
+        if at(s, &["interrupted"]).as_bool() == Some(true) {
+            " — interrupted"
+        } else {
+            ""
+        }
+    );
+    println!(
+        "controller: {} cycles, {} overruns, {} Hold cycles, {} seq gaps, {} faults, {} loop allocations, RSS {} KiB",
+        num(at(s, &["cycles"])),
+        num(at(s, &["overruns"])),
+        num(at(s, &["hold_cycles"])),
+        num(at(s, &["seq_gaps"])),
+        num(at(s, &["faults"])),
+        num(at(s, &["loop_allocations"])),
+        num(at(s, &["rss_kb"])),
+    );
+    let p = at(s, &["plant"]);
+    println!(
+        "plant:      {} cycles, {} overruns, {} safe-state cycles, {} stale, {} commands received, {} unmatched, {} lockstep timeouts",
+        num(at(p, &["cycles"])),
+        num(at(p, &["overruns"])),
+        num(at(p, &["safe_state_cycles"])),
+        num(at(p, &["stale_commands"])),
+        num(at(p, &["commands_received"])),
+        num(at(p, &["unmatched_commands"])),
+        num(at(p, &["lockstep_timeouts"])),
+    );
+    let t = at(s, &["tracking"]);
+    if let (Some(rms), Some(max)) = (
+        at(t, &["rms_after_settle"]).as_array(),
+        at(t, &["max_after_settle"]).as_array(),
+    ) {
+        println!(
+            "tracking error over t ≥ {} s (x, y in m; angles in rad)",
+            num(at(t, &["settle_s"]))
+        );
+        let mut head = format!("{:<6}", "");
+        for a in omm_shared::trajlog::AXES {
+            head.push_str(&format!("{:>11}", format!("e_{a}")));
+        }
+        println!("{head}");
+        for (what, v) in [("rms", rms), ("max", max)] {
+            let mut line = format!("{what:<6}");
+            for x in v {
+                line.push_str(&format!("{:>11.4e}", x.as_f64().unwrap_or(f64::NAN)));
+            }
+            println!("{line}");
+        }
+    }
+    let lat = at(s, &["latency_ns"]);
+    println!(
+        "{:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "latency [µs]", "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"
+    );
+    for k in ["wake", "period", "compute", "state_age", "round_trip"] {
+        let h = at(lat, &[k]);
+        let us = |q: &str| {
+            at(h, &[q])
+                .as_f64()
+                .map_or("-".to_string(), |v| format!("{:.1}", v / 1000.0))
+        };
+        println!(
+            "{k:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            us("p50"),
+            us("p90"),
+            us("p99"),
+            us("p999"),
+            us("p9999"),
+            us("max"),
+            num(at(h, &["count"]))
+        );
+    }
+    println!("wrote {}", dir.join("summary.json").display());
+}
+
+/// Launches both processes, waits, stops them and writes the summary.
+pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    let kind = ControllerKind::parse(&args.controller).ok_or_else(|| {
+        CliError::arg(
+            "--controller",
+            format!("'{}' is not one of ahc, ctc", args.controller),
+        )
+    })?;
+    if !matches!(args.mode.as_str(), "realtime" | "lockstep") {
+        return Err(CliError::arg(
+            "--mode",
+            format!("'{}' is not one of realtime, lockstep", args.mode),
+        ));
+    }
+    if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 1e6) {
+        return Err(CliError::arg(
+            "--duration",
+            format!("{} must be in (0, 1e6] s", args.duration),
+        ));
+    }
+    omm_shared::abi::validate_robot_name(&args.robot).map_err(|m| CliError::arg("--robot", m))?;
+    let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
+    let plant_exe = sibling_binary("omm-plant")?;
+    let ctl_exe = sibling_binary("omm-controller")?;
+    let dir = &args.out;
+    for sub in ["plant", "controller"] {
+        let d = dir.join(sub);
+        std::fs::create_dir_all(&d)
+            .map_err(|e| CliError::arg("--out", format!("{}: {e}", d.display())))?;
+        // Never merge a previous run's results.
+        let _ = std::fs::remove_file(d.join("summary.json"));
+    }
+    rt::install_stop_handler().map_err(CliError::msg)?;
+
+    let d = args.duration;
+    let common = |extra: &[String]| -> Vec<String> {
+        let mut v: Vec<String> = [
+            "--robot",
+            &args.robot,
+            "--scenario",
+            &args.scenario,
+            "--mode",
+            &args.mode,
+            "--out",
+            &dir.display().to_string(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        v.extend_from_slice(extra);
+        v
+    };
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let mut plant_args = common(&["--duration".into(), format!("{}", d + 5.0)]);
+    if cpus >= 2 {
+        // The controller takes the last core by default; the plant the first.
+        plant_args.extend(["--cpu".into(), "0".into()]);
+    }
+    let mut plant = Proc::spawn("omm-plant", &plant_exe, &plant_args, dir.join("plant.log"))?;
+
+    // Wait until the plant has opened its services (or died).
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = plant.poll() {
+            return Err(CliError::msg(format!(
+                "omm-plant failed at start-up ({}): {}",
+                describe(s),
+                plant.tail()
+            )));
+        }
+        if plant.log_text().contains(PLANT_READY_MARK) {
+            break;
+        }
+        if rt::stop_requested() || t0.elapsed() > PLANT_READY {
+            plant.stop();
+            return Err(CliError::msg(format!(
+                "omm-plant did not come up within {} s: {}",
+                PLANT_READY.as_secs(),
+                plant.tail()
+            )));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+
+    let ctl_args = common(&[
+        "--controller".into(),
+        kind.name().into(),
+        "--duration".into(),
+        format!("{d}"),
+    ]);
+    let started = Instant::now();
+    let mut ctl = Proc::spawn(
+        "omm-controller",
+        &ctl_exe,
+        &ctl_args,
+        dir.join("controller.log"),
+    )?;
+    // Generous: lockstep runs faster than real time, realtime takes `d`.
+    let deadline = Duration::from_secs_f64(d + 60.0);
+    let mut interrupted = false;
+    let mut failure: Option<String> = None;
+    loop {
+        if ctl.poll().is_some() {
+            break;
+        }
+        if let Some(s) = plant.poll() {
+            failure = Some(format!(
+                "omm-plant ended before the controller ({}): {}",
+                describe(s),
+                plant.tail()
+            ));
+            break;
+        }
+        if rt::stop_requested() {
+            interrupted = true;
+            eprintln!("omm run: interrupted; stopping the controller and the plant");
+            break;
+        }
+        if started.elapsed() > deadline {
+            failure = Some(format!(
+                "omm-controller did not finish within {:.0} s; stopped it",
+                deadline.as_secs_f64()
+            ));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let ctl_status = ctl.stop();
+    let wall_s = started.elapsed().as_secs_f64();
+    let plant_status = plant.stop();
+    if let Some(f) = failure {
+        return Err(CliError::msg(f));
+    }
+    for (p, s) in [(&ctl, ctl_status), (&plant, plant_status)] {
+        if !s.success() {
+            return Err(CliError::msg(format!(
+                "{} failed ({}); its last output: {}",
+                p.name,
+                describe(s),
+                p.tail()
+            )));
+        }
+    }
+    for p in [&plant, &ctl] {
+        for line in p.log_text().lines().filter(|l| l.contains("warning")) {
+            eprintln!("{line}");
+        }
+    }
+
+    let ctl_summary = read_json(&dir.join("controller").join("summary.json")).map_err(|e| {
+        CliError::msg(format!(
+            "omm-controller wrote no summary: {e}; {}",
+            ctl.tail()
+        ))
+    })?;
+    let plant_summary = read_json(&dir.join("plant").join("summary.json"))
+        .map_err(|e| CliError::msg(format!("omm-plant wrote no summary: {e}; {}", plant.tail())))?;
+    let summary = merge(
+        &ctl_summary,
+        &plant_summary,
+        &args,
+        &scenario.name,
+        wall_s,
+        interrupted,
+    );
+    let path = dir.join("summary.json");
+    std::fs::write(
+        &path,
+        serde_json::to_string_pretty(&summary).unwrap() + "\n",
+    )
+    .map_err(|e| CliError::arg("--out", format!("{}: {e}", path.display())))?;
+
+    let csv = dir.join("controller").join("trajectory.csv");
+    let plots = match omm_shared::trajlog::read_csv(&csv) {
+        Ok(rows) => {
+            omm_bench::report::error_plots(dir, &[(kind.name(), &rows)]).unwrap_or_else(|e| {
+                eprintln!("omm run: plots not drawn: {e}");
+                Vec::new()
+            })
+        }
+        Err(e) => {
+            eprintln!("omm run: plots not drawn: {e}");
+            Vec::new()
+        }
+    };
+    print_summary(&summary, dir);
+    for p in plots {
+        println!("wrote {p}");
+    }
+    Ok(if interrupted {
+        ExitCode::from(130)
+    } else {
+        ExitCode::SUCCESS
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn merge_keeps_the_required_keys() {
+        let ctl = json!({
+            "cycles": 100, "overruns": 1, "hold_cycles": 3,
+            "tracking": {"rms_after_settle": [0.0; 6], "max_after_settle": [0.0; 6], "settle_s": 10.0},
+            "latency_ns": {"wake": {"p50": 1, "p90": 2, "p99": 3, "p999": 4, "p9999": 5, "max": 6}},
+        });
+        let plant = json!({"latency_ns": {"round_trip": {"p50": 7, "max": 8}}});
+        let args = Args {
+            scenario: "paper".into(),
+            controller: "ahc".into(),
+            mode: "lockstep".into(),
+            duration: 3.0,
+            out: "x".into(),
+            robot: "robot0".into(),
+        };
+        let s = merge(&ctl, &plant, &args, "paper", 1.5, false);
+        assert_eq!(s["cycles"], 100);
+        assert_eq!(s["speed_x_realtime"], 2.0);
+        assert_eq!(s["latency_ns"]["wake"]["p999"], 4);
+        assert_eq!(s["latency_ns"]["round_trip"]["p50"], 7);
+        assert!(s["latency_ns"]["compute"]["p50"].is_null());
+        assert_eq!(s["tracking"]["settle_s"], 10.0);
+    }
 }

@@ -32,7 +32,7 @@ enum Command {
     Model(cmd_model::Args),
     /// Simulate Section IV in one process (AHC vs CTC); CSV, summary.json, plots.
     Sim(cmd_sim::Args),
-    /// Launch the controller and the plant as two processes (not built yet).
+    /// Launch omm-plant and omm-controller as two processes over iceoryx2; summary, latencies, plots.
     Run(cmd_run::Args),
 }
 
