@@ -30,6 +30,7 @@ use nalgebra::{SVector, Vector3, Vector6};
 use omm_shared::abi::{Command, PlantState, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
 use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
 use omm_shared::kinematics::{wheel_jacobian, wheel_jacobian_pinv, WheelJacobian};
+use omm_shared::linalg::solve_spd3;
 use omm_shared::params::WheelParams;
 use omm_shared::scenario::{
     ArmFriction, Disturbance, InitialState, PlantSpec, ScenarioError, ServoModel,
@@ -183,11 +184,11 @@ impl SimPlant {
             Vector3::zeros()
         } else {
             // J0⁺ u1 by the normal equations (J0ᵀJ0) v = J0ᵀ u1, eq. (3).
-            let target = j0
-                .tr_mul(&j0)
-                .cholesky()
-                .map(|c| c.solve(&j0.tr_mul(&SVector::<f64, 6>::from(u.wheel_rate))))
-                .unwrap_or_else(Vector3::zeros);
+            let target = solve_spd3(
+                &j0.tr_mul(&j0),
+                &j0.tr_mul(&SVector::<f64, 6>::from(u.wheel_rate)),
+            )
+            .unwrap_or_else(Vector3::zeros);
             self.omega_s * (target - qd1)
         };
         self.model.mass_and_bias_mut(&q, &qd, &mut self.data);
@@ -197,10 +198,7 @@ impl SimPlant {
         let di = self.disturbance.torque(t);
         let rhs = Vector3::from_fn(|i, _| u.arm_torque[i] - self.data.bias[3 + i] - fr[i] - di[i])
             - m21 * qdd1;
-        let qdd2 = m22
-            .cholesky()
-            .map(|c| c.solve(&rhs))
-            .unwrap_or_else(Vector3::zeros);
+        let qdd2 = solve_spd3(&m22, &rhs).unwrap_or_else(Vector3::zeros);
         let zd = j0 * qd1;
         let mut dx = X::zeros();
         for i in 0..6 {

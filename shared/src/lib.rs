@@ -7,6 +7,7 @@ pub mod abi;
 pub mod dynamics;
 pub mod ipc;
 pub mod kinematics;
+pub mod linalg;
 pub mod latency;
 pub mod params;
 pub mod rt;
