@@ -1,1 +1,228 @@
 //! Shared helpers for the integration tests.
+//!
+//! * [`bin_path`]: the workspace's binaries (`omm`, `omm-plant`,
+//!   `omm-controller`) next to the test executable, built on first use.
+//! * [`Isolation`]: a unique iceoryx2 prefix (`OMM_IOX_PREFIX`) and robot
+//!   name per test, so tests run in parallel without seeing each other.
+//! * [`Spawned`]: a child process killed (SIGKILL) when dropped, so a failing
+//!   test leaves nothing running.
+
+use iceoryx2::prelude::SemanticString;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// `target/<profile>/<name>`: the directory above the test executable's
+/// `deps/`. The first call runs `cargo build --bins` for the workspace
+/// packages that own binaries (same profile), because `cargo test` builds
+/// other packages' binaries only when those packages have integration
+/// tests; set `OMM_TEST_NO_BUILD=1` to skip that step.
+pub fn bin_path(name: &str) -> PathBuf {
+    static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
+    let exe = std::env::current_exe().expect("test executable path");
+    let deps = exe.parent().expect("deps dir");
+    let dir = if deps.file_name().is_some_and(|n| n == "deps") {
+        deps.parent().expect("profile dir").to_path_buf()
+    } else {
+        deps.to_path_buf()
+    };
+    let built = BUILT.get_or_init(|| build_binaries(&dir));
+    if let Err(e) = built {
+        panic!("building the binaries failed: {e}");
+    }
+    let p = dir.join(name);
+    assert!(
+        p.is_file(),
+        "{} not found; run `cargo build --release --workspace`",
+        p.display()
+    );
+    p
+}
+
+fn build_binaries(profile_dir: &Path) -> Result<(), String> {
+    if std::env::var_os("OMM_TEST_NO_BUILD").is_some() {
+        return Ok(());
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| env!("CARGO").to_string());
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut cmd = Command::new(cargo);
+    cmd.current_dir(&root).args([
+        "build",
+        "--bins",
+        "-p",
+        "omm-plant",
+        "-p",
+        "omm-controller",
+        "-p",
+        "omm-bench",
+    ]);
+    match profile_dir.file_name().and_then(|n| n.to_str()) {
+        Some("release") => {
+            cmd.arg("--release");
+        }
+        Some("debug") | None => {}
+        Some(other) => {
+            cmd.args(["--profile", other]);
+        }
+    }
+    let out = cmd.output().map_err(|e| format!("running cargo: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+}
+
+/// A unique iceoryx2 prefix and robot name for one test.
+#[derive(Debug, Clone)]
+pub struct Isolation {
+    /// Value of `OMM_IOX_PREFIX` for the test's processes.
+    pub prefix: String,
+    /// Robot name for the test's services.
+    pub robot: String,
+}
+
+impl Isolation {
+    /// `tag` distinguishes tests in one test binary.
+    pub fn new(tag: &str) -> Self {
+        static N: AtomicU32 = AtomicU32::new(0);
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let pid = std::process::id();
+        Self {
+            prefix: format!("omm_t{pid}_{n}_"),
+            robot: format!("t{pid}-{n}-{tag}"),
+        }
+    }
+
+    /// iceoryx2's configuration with this prefix (for the test's own node).
+    pub fn iox_config(&self) -> iceoryx2::config::Config {
+        let mut c = iceoryx2::config::Config::default();
+        c.global.prefix = iceoryx2::prelude::FileName::new(self.prefix.as_bytes())
+            .expect("valid iceoryx2 prefix");
+        c
+    }
+
+    /// A command for `bin` with `OMM_IOX_PREFIX` set.
+    pub fn command(&self, bin: &str) -> Command {
+        let mut c = Command::new(bin_path(bin));
+        c.env(omm_shared::ipc::PREFIX_ENV, &self.prefix);
+        c
+    }
+}
+
+/// A child process that is SIGKILLed and reaped when dropped.
+#[derive(Debug)]
+pub struct Spawned {
+    /// What it is, for messages.
+    pub name: String,
+    child: Option<Child>,
+    log: PathBuf,
+}
+
+impl Spawned {
+    /// Starts `cmd` with stdout and stderr into `log`.
+    pub fn start(name: &str, mut cmd: Command, log: PathBuf) -> Self {
+        let out = std::fs::File::create(&log).expect("log file");
+        let err = out.try_clone().expect("log file");
+        let child = cmd
+            .stdin(Stdio::null())
+            .stdout(out)
+            .stderr(err)
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self {
+            name: name.to_string(),
+            child: Some(child),
+            log,
+        }
+    }
+
+    /// The process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().expect("running").id()
+    }
+
+    /// The child's output so far.
+    pub fn output(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+
+    /// The exit status if it has ended.
+    pub fn try_status(&mut self) -> Option<ExitStatus> {
+        self.child
+            .as_mut()
+            .and_then(|c| c.try_wait().ok().flatten())
+    }
+
+    /// Sends `sig` (e.g. `libc::SIGTERM`, `libc::SIGKILL`).
+    pub fn signal(&self, sig: i32) {
+        if let Some(c) = &self.child {
+            // SAFETY: kill(2) on our own, not yet reaped, child.
+            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
+        }
+    }
+
+    /// Waits up to `timeout` for the exit; panics with the output when it
+    /// does not end.
+    pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.try_status() {
+                return s;
+            }
+            if t0.elapsed() > timeout {
+                self.signal(libc::SIGKILL);
+                panic!(
+                    "{} did not exit within {timeout:?}; output:\n{}",
+                    self.name,
+                    self.output()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// SIGKILL and reap (what `kill -9` does to a crashed peer).
+    pub fn kill9(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        self.kill9();
+    }
+}
+
+/// Polls `f` every millisecond until it returns `Some` or `timeout` passes.
+pub fn poll_until<T>(timeout: Duration, mut f: impl FnMut() -> Option<T>) -> Option<T> {
+    let t0 = Instant::now();
+    loop {
+        if let Some(v) = f() {
+            return Some(v);
+        }
+        if t0.elapsed() > timeout {
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// A fresh empty directory under the system temp dir.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("omm-e2e-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// Reads a JSON file, panicking with the path on failure.
+pub fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
