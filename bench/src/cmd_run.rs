@@ -18,6 +18,7 @@ use omm_shared::rt;
 use omm_shared::scenario::{ControllerKind, Scenario};
 use serde_json::{json, Map, Value};
 use std::fs::File;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -74,7 +75,10 @@ impl Proc {
         let err = out
             .try_clone()
             .map_err(|e| CliError::msg(format!("{}: {e}", log.display())))?;
+        // Its own process group: a Ctrl-C in the terminal reaches only
+        // `omm run`, which stops the controller first (final Hold), then the plant.
         let child = Command::new(exe)
+            .process_group(0)
             .args(args)
             .stdin(Stdio::null())
             .stdout(out)
@@ -196,10 +200,13 @@ fn merge(
     plant: &Value,
     args: &Args,
     scenario: &str,
-    wall_s: f64,
+    launch_wall_s: f64,
     interrupted: bool,
 ) -> Value {
+    let wall_s = launch_wall_s;
     let sim_s = at(ctl, &["sim_time_s"]).as_f64().unwrap_or(args.duration);
+    // The controller's own loop time when it reports one (start-up excluded).
+    let wall_s = at(ctl, &["wall_s"]).as_f64().unwrap_or(wall_s);
     let mut latency = Map::new();
     for k in ["wake", "period", "compute", "state_age"] {
         latency.insert(k.into(), percentiles(at(ctl, &["latency_ns", k])));
@@ -216,6 +223,7 @@ fn merge(
         "duration_s": args.duration,
         "sim_time_s": sim_s,
         "wall_s": wall_s,
+        "launch_wall_s": launch_wall_s,
         "speed_x_realtime": if wall_s > 0.0 { sim_s / wall_s } else { 0.0 },
         "interrupted": interrupted,
         "cycles": at(ctl, &["cycles"]),
@@ -446,17 +454,17 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         if ctl.poll().is_some() {
             break;
         }
+        if rt::stop_requested() {
+            interrupted = true;
+            eprintln!("omm run: interrupted; stopping the controller and the plant");
+            break;
+        }
         if let Some(s) = plant.poll() {
             failure = Some(format!(
                 "omm-plant ended before the controller ({}): {}",
                 describe(s),
                 plant.tail()
             ));
-            break;
-        }
-        if rt::stop_requested() {
-            interrupted = true;
-            eprintln!("omm run: interrupted; stopping the controller and the plant");
             break;
         }
         if started.elapsed() > deadline {

@@ -5,6 +5,36 @@
 //! ([`SimBackend`]); a hardware bridge written in Rust needs only a new
 //! backend (see [`Backend`]).
 //!
+//! # A hardware bridge in Rust
+//!
+//! Implement [`Backend`] for the drives and reuse everything else; the whole
+//! process is then:
+//!
+//! ```no_run
+//! # use omm_plant::bridge::{Backend, Bridge, BridgeConfig, Mode, write_outputs};
+//! # use omm_plant::Actuation;
+//! # use omm_shared::abi::PlantState;
+//! # struct MyRobot;
+//! # impl Backend for MyRobot {
+//! #     fn read(&mut self, _out: &mut PlantState) {}
+//! #     fn write(&mut self, _act: &Actuation) {}
+//! # }
+//! # fn open_drives() -> MyRobot { MyRobot }
+//! use omm_shared::rt;
+//!
+//! fn main() -> Result<(), Box<dyn std::error::Error>> {
+//!     rt::install_stop_handler()?;
+//!     let bridge = Bridge::new(BridgeConfig::new("robot0", Mode::Realtime), open_drives())?;
+//!     for w in rt::setup_thread(&rt::RtRequest::default()).warnings() {
+//!         eprintln!("{w}");
+//!     }
+//!     let report = bridge.run(&rt::stop_requested); // SIGINT/SIGTERM ends it
+//!     rt::set_normal_priority();
+//!     write_outputs(std::path::Path::new("out/run"), &report)?;
+//!     Ok(()) // return from main: never `process::exit` while the node lives
+//! }
+//! ```
+//!
 //! # Per period (DESIGN.md sections 3 and 4)
 //!
 //! 1. Take the newest command.
