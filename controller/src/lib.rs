@@ -5,9 +5,18 @@
 //! * [`riccati`]: the stabilising solution of eq. (31), at configure time.
 //! * [`rbf`]: the RBF network (eqs. 17–25) and the corrected learning law.
 //! * [`law`]: platform law (10), CTC (14) with the coupling torque, AHC (16).
+//! * [`config`]: the process configuration (`config/controller.toml`).
+//! * [`safety`]: the Run/Hold state machine of DESIGN.md section 4.
+//! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
+//!   and IPC behind traits.
+//! * [`alloc_count`]: the counting global allocator of the binary.
 
+pub mod alloc_count;
+pub mod config;
 pub mod law;
 pub mod rbf;
 pub mod riccati;
+pub mod runtime;
+pub mod safety;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

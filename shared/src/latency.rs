@@ -391,6 +391,7 @@ impl IntervalLog {
         let sh = Arc::clone(&shared);
         let writer = std::thread::Builder::new()
             .name("omm-hlog".into())
+            .stack_size(512 * 1024)
             .spawn(move || writer_thread(sh, file, tags, wall, base_mono_ns))?;
         Ok(Self {
             metrics: shared.slots[0].frame_len(),

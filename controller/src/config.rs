@@ -1,0 +1,482 @@
+//! Configuration of the `omm-controller` process (`config/controller.toml`).
+//!
+//! Every field has a default (an empty file is a valid configuration), a
+//! unit and a range; [`ControllerConfig::validate`] checks them all and its
+//! error names the field and the valid range. Unknown fields are rejected.
+//! Command-line flags override the file (see `omm-controller --help`).
+//!
+//! Not real-time safe: loaded once before the loop.
+
+use omm_shared::abi::{validate_robot_name, DEFAULT_ROBOT};
+use omm_shared::scenario::ControllerKind;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::Path;
+
+/// Timing mode (DESIGN.md section 3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// Free-running 1 kHz loop on absolute deadlines; newest state each tick.
+    #[default]
+    Realtime,
+    /// Wake on each state; answer state k with a command for k.
+    Lockstep,
+}
+
+impl Mode {
+    /// `"realtime"` or `"lockstep"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Realtime => "realtime",
+            Self::Lockstep => "lockstep",
+        }
+    }
+
+    /// Parses `realtime` / `lockstep`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "realtime" => Some(Self::Realtime),
+            "lockstep" => Some(Self::Lockstep),
+            _ => None,
+        }
+    }
+}
+
+/// Plausibility limits of the state: a value beyond them puts the
+/// controller in `Hold` (`HOLD_OUT_OF_RANGE`). Set them to the robot's
+/// envelope; the defaults only reject garbage (the paper scenario's start-up
+/// transient reaches about 30 m/s, 150 rad/s and 625 rad/s at the wheels).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest `|x|`, `|y|` [m] (default 1000); finite, > 0.
+    pub position_m: f64,
+    /// Largest `|θb|`, `|θ1|`, `|θ2|`, `|θ3|` [rad] (default 1000; wound-up
+    /// angles are legal); finite, > 0.
+    pub angle_rad: f64,
+    /// Largest `|ẋ|`, `|ẏ|` [m/s] (default 100); finite, > 0.
+    pub linear_rate_m_s: f64,
+    /// Largest `|θ̇b|`, `|θ̇1|`, `|θ̇2|`, `|θ̇3|` [rad/s] (default 1000); finite, > 0.
+    pub angular_rate_rad_s: f64,
+    /// Largest measured wheel rate `|ζ̇_i|` [rad/s] (default 10000); finite, > 0.
+    /// The accumulated wheel angles `ζ` are only checked for finiteness.
+    pub wheel_rate_rad_s: f64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Self {
+            position_m: 1000.0,
+            angle_rad: 1000.0,
+            linear_rate_m_s: 100.0,
+            angular_rate_rad_s: 1000.0,
+            wheel_rate_rad_s: 10_000.0,
+        }
+    }
+}
+
+/// Trajectory log (`trajectory.csv`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// Log every N-th state (decimation; default 10, i.e. 100 Hz at 1 kHz); 1..=1_000_000.
+    pub every: u32,
+    /// Rows kept for runs without `--duration`: a ring of the last N rows,
+    /// preallocated (232 B each; default 30_000 = 5 min at 100 Hz); 1..=10_000_000.
+    /// Runs with a duration preallocate exactly what they need.
+    pub ring_rows: usize,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        Self {
+            every: 10,
+            ring_rows: 30_000,
+        }
+    }
+}
+
+/// Latency histograms and the interval log (`latency.hlog`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LatencyConfig {
+    /// Length of one interval of the interval log [ms] (default 1000); 10..=3_600_000.
+    pub interval_ms: u64,
+    /// Preallocated intervals in flight to the writer thread (default 4); 2..=1024.
+    pub interval_slots: usize,
+}
+
+impl Default for LatencyConfig {
+    fn default() -> Self {
+        Self {
+            interval_ms: 1000,
+            interval_slots: 4,
+        }
+    }
+}
+
+/// The whole configuration of `omm-controller`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Robot name in the service names `omm/<robot>/…` (default `"robot0"`);
+    /// 1..=64 characters of `[A-Za-z0-9_-]`. CLI `--robot`.
+    pub robot: String,
+    /// `"realtime"` (default) or `"lockstep"`. CLI `--mode`.
+    pub mode: Mode,
+    /// `"ahc"` (default) or `"ctc"`. CLI `--controller`.
+    pub controller: ControllerKind,
+    /// `"paper"` (default, built in) or a scenario TOML file (gains,
+    /// trajectory, settle time). CLI `--scenario`.
+    pub scenario: String,
+    /// Loop period [ns] (default 1_000_000 = 1 kHz); 100_000..=100_000_000.
+    pub period_ns: u64,
+    /// Run length [s]; 0 = until SIGINT/SIGTERM (default 0); 0..=1e7.
+    /// Realtime: wall-clock time. Lockstep: `duration_s / period` states answered.
+    /// CLI `--duration`.
+    pub duration_s: f64,
+    /// Output directory; files go to `<out>/controller/` (default `"out"`). CLI `--out`.
+    pub out: String,
+    /// `SCHED_FIFO` priority of the loop thread (default 80); 0..=99, 0 = stay
+    /// `SCHED_OTHER`. CLI `--priority`.
+    pub priority: i32,
+    /// CPU the loop thread is pinned to (default 1); -1 = no pinning; -1..=1023.
+    /// CLI `--cpu N` or `--cpu none`.
+    pub cpu: i64,
+    /// `mlockall(MCL_CURRENT | MCL_FUTURE)` before the loop (default true).
+    pub lock_memory: bool,
+    /// Stack of the loop thread touched before the loop [KiB] (default 256); 0..=4096.
+    pub prefault_stack_kib: usize,
+    /// Realtime: a state older than this many periods, or whose seq did not
+    /// advance for as long, puts the controller in `Hold` (default 3); 1..=10_000.
+    pub state_timeout_periods: u32,
+    /// Lockstep: wait this long for the next state before `Hold` [ms]
+    /// (default 1000; it is also the staleness bound in lockstep, where the
+    /// plant, not the wall clock, sets the pace); 1..=600_000.
+    pub lockstep_timeout_ms: u64,
+    /// Consecutive good states needed to leave `Hold` (also at start-up)
+    /// (default 10); 1..=1_000_000.
+    pub rearm_good_states: u32,
+    /// `Command.valid_until_ns = stamp_ns + this × period` (default 3); 1..=10_000.
+    pub command_validity_periods: u32,
+    /// Publish `ControllerStatus` every N cycles (default 100 = 10 Hz at 1 kHz); 1..=1_000_000.
+    pub status_every: u32,
+    /// Cycles before the allocation counter is armed (connection set-up
+    /// allocates on the first sends; default 1000); 0..=1_000_000_000.
+    pub alloc_warmup_cycles: u64,
+    /// Plausibility limits of the state.
+    pub limits: Limits,
+    /// Trajectory log.
+    pub log: LogConfig,
+    /// Latency histograms.
+    pub latency: LatencyConfig,
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self {
+            robot: DEFAULT_ROBOT.to_string(),
+            mode: Mode::Realtime,
+            controller: ControllerKind::Ahc,
+            scenario: "paper".to_string(),
+            period_ns: 1_000_000,
+            duration_s: 0.0,
+            out: "out".to_string(),
+            priority: 80,
+            cpu: 1,
+            lock_memory: true,
+            prefault_stack_kib: 256,
+            state_timeout_periods: 3,
+            lockstep_timeout_ms: 1000,
+            rearm_good_states: 10,
+            command_validity_periods: 3,
+            status_every: 100,
+            alloc_warmup_cycles: 1000,
+            limits: Limits::default(),
+            log: LogConfig::default(),
+            latency: LatencyConfig::default(),
+        }
+    }
+}
+
+/// A configuration error: where (file or command line), which field, why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigError {
+    /// The file, `"command line"` or `"defaults"`.
+    pub origin: String,
+    /// Field name (TOML path), empty when the whole file is unreadable.
+    pub field: String,
+    /// What is wrong, with the valid range.
+    pub message: String,
+}
+
+impl fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.field.is_empty() {
+            write!(f, "{}: {}", self.origin, self.message)
+        } else {
+            write!(f, "{}: {}: {}", self.origin, self.field, self.message)
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+fn field_err(field: &str, message: String) -> ConfigError {
+    ConfigError {
+        origin: String::new(),
+        field: field.to_string(),
+        message,
+    }
+}
+
+fn int_range<T: PartialOrd + fmt::Display + Copy>(
+    field: &str,
+    v: T,
+    lo: T,
+    hi: T,
+    unit: &str,
+) -> Result<(), ConfigError> {
+    if v < lo || v > hi {
+        let unit = if unit.is_empty() {
+            String::new()
+        } else {
+            format!(" [{unit}]")
+        };
+        return Err(field_err(
+            field,
+            format!("= {v} is out of range: must be in {lo}..={hi}{unit}"),
+        ));
+    }
+    Ok(())
+}
+
+fn positive(field: &str, v: f64, unit: &str) -> Result<(), ConfigError> {
+    if !(v.is_finite() && v > 0.0) {
+        return Err(field_err(
+            field,
+            format!("= {v} must be finite and > 0 [{unit}]"),
+        ));
+    }
+    Ok(())
+}
+
+impl ControllerConfig {
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError {
+            origin: origin.to_string(),
+            field: String::new(),
+            message: e.to_string().trim().to_string(),
+        })?;
+        cfg.validate().map_err(|mut e| {
+            e.origin = origin.to_string();
+            e
+        })?;
+        Ok(cfg)
+    }
+
+    /// Reads, parses and validates a configuration file.
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
+            origin: origin.clone(),
+            field: String::new(),
+            message: format!("cannot read: {e}"),
+        })?;
+        Self::from_toml_str(&text, &origin)
+    }
+
+    /// Checks every field; the error names the field and its valid range
+    /// (its `origin` is left empty for the caller to fill).
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        validate_robot_name(&self.robot).map_err(|m| field_err("robot", m))?;
+        if self.scenario.is_empty() {
+            return Err(field_err(
+                "scenario",
+                "must be \"paper\" or a scenario file".into(),
+            ));
+        }
+        int_range("period_ns", self.period_ns, 100_000, 100_000_000, "ns")?;
+        if !(self.duration_s.is_finite() && (0.0..=1e7).contains(&self.duration_s)) {
+            return Err(field_err(
+                "duration_s",
+                format!(
+                    "= {} is out of range: must be in 0..=1e7 [s] (0 = until SIGINT/SIGTERM)",
+                    self.duration_s
+                ),
+            ));
+        }
+        if self.out.is_empty() {
+            return Err(field_err("out", "must not be empty".into()));
+        }
+        int_range("priority", self.priority, 0, 99, "")?;
+        int_range("cpu", self.cpu, -1, 1023, "-1 = no pinning")?;
+        int_range(
+            "prefault_stack_kib",
+            self.prefault_stack_kib,
+            0,
+            omm_shared::rt::MAX_PREFAULT_KIB,
+            "KiB",
+        )?;
+        int_range(
+            "state_timeout_periods",
+            self.state_timeout_periods,
+            1,
+            10_000,
+            "periods",
+        )?;
+        int_range(
+            "lockstep_timeout_ms",
+            self.lockstep_timeout_ms,
+            1,
+            600_000,
+            "ms",
+        )?;
+        int_range(
+            "rearm_good_states",
+            self.rearm_good_states,
+            1,
+            1_000_000,
+            "states",
+        )?;
+        int_range(
+            "command_validity_periods",
+            self.command_validity_periods,
+            1,
+            10_000,
+            "periods",
+        )?;
+        int_range("status_every", self.status_every, 1, 1_000_000, "cycles")?;
+        int_range(
+            "alloc_warmup_cycles",
+            self.alloc_warmup_cycles,
+            0,
+            1_000_000_000,
+            "cycles",
+        )?;
+        let l = &self.limits;
+        positive("limits.position_m", l.position_m, "m")?;
+        positive("limits.angle_rad", l.angle_rad, "rad")?;
+        positive("limits.linear_rate_m_s", l.linear_rate_m_s, "m/s")?;
+        positive("limits.angular_rate_rad_s", l.angular_rate_rad_s, "rad/s")?;
+        positive("limits.wheel_rate_rad_s", l.wheel_rate_rad_s, "rad/s")?;
+        int_range("log.every", self.log.every, 1, 1_000_000, "states")?;
+        int_range("log.ring_rows", self.log.ring_rows, 1, 10_000_000, "rows")?;
+        int_range(
+            "latency.interval_ms",
+            self.latency.interval_ms,
+            10,
+            3_600_000,
+            "ms",
+        )?;
+        int_range(
+            "latency.interval_slots",
+            self.latency.interval_slots,
+            2,
+            1024,
+            "",
+        )?;
+        Ok(())
+    }
+
+    /// The pinning CPU, `None` for no pinning.
+    pub fn cpu(&self) -> Option<usize> {
+        usize::try_from(self.cpu).ok()
+    }
+
+    /// Staleness bound [ns]: `state_timeout_periods × period_ns` in realtime
+    /// mode, `lockstep_timeout_ms` in lockstep mode.
+    pub fn state_timeout_ns(&self) -> u64 {
+        match self.mode {
+            Mode::Realtime => u64::from(self.state_timeout_periods) * self.period_ns,
+            Mode::Lockstep => self.lockstep_timeout_ms * 1_000_000,
+        }
+    }
+
+    /// `valid_until_ns − stamp_ns` of every command [ns].
+    pub fn command_validity_ns(&self) -> u64 {
+        u64::from(self.command_validity_periods) * self.period_ns
+    }
+
+    /// Bounded run length in cycles (realtime) or states (lockstep); `None` = unbounded.
+    pub fn duration_periods(&self) -> Option<u64> {
+        (self.duration_s > 0.0)
+            .then(|| ((self.duration_s * 1e9 / self.period_ns as f64).round() as u64).max(1))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_file_is_the_defaults() {
+        let c = ControllerConfig::from_toml_str("", "x.toml").unwrap();
+        assert_eq!(c, ControllerConfig::default());
+        assert_eq!(c.period_ns, 1_000_000);
+        assert_eq!(c.state_timeout_ns(), 3_000_000);
+        assert_eq!(c.command_validity_ns(), 3_000_000);
+        assert_eq!(c.cpu(), Some(1));
+        assert_eq!(c.duration_periods(), None);
+    }
+
+    #[test]
+    fn errors_name_the_file_the_field_and_the_range() {
+        let e = ControllerConfig::from_toml_str("period_ns = 0\n", "c.toml").unwrap_err();
+        let s = e.to_string();
+        assert!(s.starts_with("c.toml: period_ns: = 0"), "{s}");
+        assert!(s.contains("100000..=100000000"), "{s}");
+        let e = ControllerConfig::from_toml_str("bogus_field = 1\n", "c.toml").unwrap_err();
+        assert!(e.to_string().contains("bogus_field"), "{e}");
+        let e =
+            ControllerConfig::from_toml_str("[limits]\nposition_m = -1.0\n", "c.toml").unwrap_err();
+        assert_eq!(e.field, "limits.position_m");
+        let e = ControllerConfig::from_toml_str("robot = \"a/b\"\n", "c.toml").unwrap_err();
+        assert_eq!(e.field, "robot");
+        let e = ControllerConfig::from_toml_str("mode = \"fast\"\n", "c.toml").unwrap_err();
+        assert!(
+            e.to_string().contains("mode") || e.to_string().contains("fast"),
+            "{e}"
+        );
+        let e = ControllerConfig::from_toml_str("priority = 120\n", "c.toml").unwrap_err();
+        assert!(e.to_string().contains("0..=99"), "{e}");
+    }
+
+    #[test]
+    fn lockstep_timeout_and_duration() {
+        let c = ControllerConfig::from_toml_str(
+            "mode = \"lockstep\"\nduration_s = 20.0\ncpu = -1\n",
+            "c.toml",
+        )
+        .unwrap();
+        assert_eq!(c.state_timeout_ns(), 1_000_000_000);
+        assert_eq!(c.duration_periods(), Some(20_000));
+        assert_eq!(c.cpu(), None);
+    }
+
+    #[test]
+    fn the_example_config_is_valid_and_documents_every_field() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/controller.toml");
+        let c = ControllerConfig::load(Path::new(path)).unwrap();
+        assert_eq!(
+            c,
+            ControllerConfig::default(),
+            "the example shows the defaults"
+        );
+        let text = std::fs::read_to_string(path).unwrap();
+        let v = toml::Value::try_from(ControllerConfig::default()).unwrap();
+        for (k, val) in v.as_table().unwrap() {
+            match val.as_table() {
+                Some(t) => {
+                    assert!(text.contains(&format!("[{k}]")), "section [{k}] missing");
+                    for k2 in t.keys() {
+                        assert!(text.contains(&format!("{k2} =")), "{k}.{k2} missing");
+                    }
+                }
+                None => assert!(text.contains(&format!("{k} =")), "{k} missing"),
+            }
+        }
+    }
+}

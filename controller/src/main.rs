@@ -1,0 +1,437 @@
+//! `omm-controller`: the deployable 1 kHz controller process.
+//!
+//! ```text
+//! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
+//!                [--controller ahc|ctc] [--mode realtime|lockstep]
+//!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
+//! ```
+//!
+//! Reads `omm/<robot>/state`, publishes `omm/<robot>/command` (as its single
+//! publisher) and `omm/<robot>/status`. At exit (duration elapsed or
+//! SIGINT/SIGTERM: final Hold, exit 0) writes `<out>/controller/`:
+//! `wake.hgrm`, `period.hgrm`, `compute.hgrm`, `state_age.hgrm`,
+//! `latency.hlog`, `trajectory.csv`, `summary.json`, and prints the latency
+//! percentile table.
+//!
+//! Exit codes: 0 ok; 1 I/O or runtime error; 2 invalid configuration;
+//! 3 another controller owns the robot; 4 incompatible IPC service.
+//!
+//! `main` stays thin: the loop is [`omm_controller::runtime::Controller`].
+
+use clap::Parser;
+use omm_controller::alloc_count::{self, CountingAlloc};
+use omm_controller::config::{ConfigError, ControllerConfig, Mode};
+use omm_controller::runtime::{metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock};
+use omm_controller::safety::SafetyConfig;
+use omm_controller::{ArmLaw, LawConfig};
+use omm_shared::abi::{command_service, qos, state_service, status_service};
+use omm_shared::abi::{Command, ControllerStatus, PlantState};
+use omm_shared::ipc::{self, Channel, IpcError};
+use omm_shared::latency::{print_percentile_table, IntervalLog};
+use omm_shared::rt::{self, RtRequest};
+use omm_shared::scenario::{ControllerKind, Scenario};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+/// Counts the loop thread's allocations once armed (see `alloc_count`).
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
+
+/// Name of the loop thread (`ps -L`, `top -H`).
+const LOOP_THREAD: &str = "omm-control";
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "omm-controller",
+    version,
+    about = "The omm adaptive hybrid controller: a hard-real-time 1 kHz loop over iceoryx2",
+    after_help = "Flags override the configuration file (see config/controller.toml). \
+                  Without --duration the controller runs until SIGINT/SIGTERM, then sends a \
+                  final Hold, writes <out>/controller/ and exits 0."
+)]
+struct Cli {
+    /// Configuration file (TOML; every field optional, see config/controller.toml).
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Robot name: services omm/<NAME>/{state,command,status} [default: robot0].
+    #[arg(long, value_name = "NAME")]
+    robot: Option<String>,
+    /// `paper` (built in) or a scenario TOML file [default: paper].
+    #[arg(long, value_name = "paper|FILE")]
+    scenario: Option<String>,
+    /// `ahc` or `ctc` [default: ahc].
+    #[arg(long, value_name = "ahc|ctc")]
+    controller: Option<String>,
+    /// `realtime` or `lockstep` [default: realtime].
+    #[arg(long, value_name = "realtime|lockstep")]
+    mode: Option<String>,
+    /// Run length [s]; absent or 0 = until SIGINT/SIGTERM. Lockstep: states answered × period.
+    #[arg(long, value_name = "S")]
+    duration: Option<f64>,
+    /// Output directory; files go to DIR/controller/ [default: out].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// CPU to pin the loop thread to, or `none` [default: 1].
+    #[arg(long, value_name = "N|none")]
+    cpu: Option<String>,
+    /// SCHED_FIFO priority 1..=99, 0 = SCHED_OTHER [default: 80].
+    #[arg(long, value_name = "P")]
+    priority: Option<i32>,
+}
+
+/// Why the process fails, with its exit code.
+#[derive(Debug)]
+enum Fail {
+    Config(String),
+    Owned(String),
+    Ipc(String),
+    Run(String),
+}
+
+impl Fail {
+    fn code(&self) -> u8 {
+        match self {
+            Self::Run(_) => 1,
+            Self::Config(_) => 2,
+            Self::Owned(_) => 3,
+            Self::Ipc(_) => 4,
+        }
+    }
+
+    fn message(&self) -> &str {
+        match self {
+            Self::Config(m) | Self::Owned(m) | Self::Ipc(m) | Self::Run(m) => m,
+        }
+    }
+}
+
+fn cli_error(field: &str, flag: &str, message: String) -> Fail {
+    Fail::Config(
+        ConfigError {
+            origin: format!("command line {flag}"),
+            field: field.into(),
+            message,
+        }
+        .to_string(),
+    )
+}
+
+/// The file's configuration with the flags applied, validated.
+fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
+    let (mut cfg, origin) = match &cli.config {
+        Some(p) => (
+            ControllerConfig::load(p).map_err(|e| Fail::Config(e.to_string()))?,
+            p.display().to_string(),
+        ),
+        None => (ControllerConfig::default(), "defaults".to_string()),
+    };
+    let mut from_cli: Vec<(&str, &str)> = Vec::new();
+    if let Some(r) = &cli.robot {
+        cfg.robot = r.clone();
+        from_cli.push(("robot", "--robot"));
+    }
+    if let Some(s) = &cli.scenario {
+        cfg.scenario = s.clone();
+        from_cli.push(("scenario", "--scenario"));
+    }
+    if let Some(c) = &cli.controller {
+        cfg.controller = ControllerKind::parse(c).ok_or_else(|| {
+            cli_error(
+                "controller",
+                "--controller",
+                format!("'{c}' must be ahc or ctc"),
+            )
+        })?;
+    }
+    if let Some(m) = &cli.mode {
+        cfg.mode = Mode::parse(m).ok_or_else(|| {
+            cli_error(
+                "mode",
+                "--mode",
+                format!("'{m}' must be realtime or lockstep"),
+            )
+        })?;
+    }
+    if let Some(d) = cli.duration {
+        cfg.duration_s = d;
+        from_cli.push(("duration_s", "--duration"));
+    }
+    if let Some(o) = &cli.out {
+        cfg.out = o.display().to_string();
+        from_cli.push(("out", "--out"));
+    }
+    if let Some(c) = &cli.cpu {
+        cfg.cpu = if c == "none" {
+            -1
+        } else {
+            c.parse::<i64>().map_err(|_| {
+                cli_error(
+                    "cpu",
+                    "--cpu",
+                    format!("'{c}' must be a CPU number or none"),
+                )
+            })?
+        };
+        from_cli.push(("cpu", "--cpu"));
+    }
+    if let Some(p) = cli.priority {
+        cfg.priority = p;
+        from_cli.push(("priority", "--priority"));
+    }
+    cfg.validate().map_err(|mut e| {
+        e.origin = match from_cli.iter().find(|(f, _)| *f == e.field) {
+            Some((_, flag)) => format!("command line {flag}"),
+            None => origin.clone(),
+        };
+        Fail::Config(e.to_string())
+    })?;
+    Ok(cfg)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(&cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("omm-controller: {}", e.message());
+            ExitCode::from(e.code())
+        }
+    }
+}
+
+fn run(cli: &Cli) -> Result<(), Fail> {
+    let cfg = configuration(cli)?;
+    let scenario = Scenario::load(&cfg.scenario).map_err(|e| Fail::Config(e.to_string()))?;
+    let period_s = cfg.period_ns as f64 * 1e-9;
+    if (scenario.period_s - period_s).abs() > 1e-12 {
+        eprintln!(
+            "omm-controller: note: period_ns = {} differs from the scenario's period_s = {} \
+             (the plant's step); the law takes its time step from the states' sim_time_ns",
+            cfg.period_ns, scenario.period_s
+        );
+    }
+    let law_cfg = LawConfig::new(
+        cfg.controller,
+        &scenario.controller,
+        &scenario.trajectory,
+        period_s,
+    )
+    .map_err(|e| Fail::Config(format!("scenario {}: {e}", cfg.scenario)))?;
+    let law = ArmLaw::new(law_cfg)
+        .map_err(|e| Fail::Config(format!("scenario {}: {e}", cfg.scenario)))?;
+    let dir = Path::new(&cfg.out).join("controller");
+    std::fs::create_dir_all(&dir)
+        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", dir.display())))?;
+    rt::install_stop_handler().map_err(Fail::Run)?;
+    let counting = alloc_count::counting_active();
+    ipc::init_logging();
+
+    // The loop thread owns every iceoryx2 object (they are not Send): it
+    // opens the services, runs, and writes the outputs.
+    let stack = (cfg.prefault_stack_kib + 512) * 1024;
+    let handle = std::thread::Builder::new()
+        .name(LOOP_THREAD.into())
+        .stack_size(stack)
+        .spawn(move || loop_thread(cfg, scenario, law, dir, counting))
+        .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
+    match handle.join() {
+        Ok(r) => r,
+        Err(_) => Err(Fail::Run("the loop thread panicked".into())),
+    }
+}
+
+fn loop_thread(
+    cfg: ControllerConfig,
+    scenario: Scenario,
+    law: ArmLaw,
+    dir: PathBuf,
+    counting: bool,
+) -> Result<(), Fail> {
+    let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
+    let icfg = ipc::config().map_err(ipc_err)?;
+    let (dead, cleaned) = ipc::cleanup_dead_nodes(&icfg);
+    if dead > 0 {
+        eprintln!("omm-controller: removed the stale resources of {cleaned} of {dead} dead iceoryx2 node(s)");
+    }
+    let node = ipc::create_node("omm-controller", &icfg).map_err(ipc_err)?;
+    let robot = cfg.robot.clone();
+    let cmd_ch =
+        Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
+            .map_err(ipc_err)?;
+    let command = match cmd_ch.sender() {
+        Ok(s) => s,
+        Err(IpcError::PublisherLimit { .. }) => return Err(Fail::Owned(format!(
+            "another controller owns robot {robot} (omm/{robot}/command has its single publisher)"
+        ))),
+        Err(e) => return Err(ipc_err(e)),
+    };
+    let state_ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
+        .map_err(ipc_err)?;
+    let status_ch =
+        Channel::<ControllerStatus>::open(&node, &status_service(&robot), qos::MAX_PUBLISHERS)
+            .map_err(ipc_err)?;
+    let ports = IpcPorts {
+        state: state_ch.receiver().map_err(ipc_err)?,
+        command,
+        status: status_ch.sender().map_err(ipc_err)?,
+    };
+
+    let max_periods = cfg.duration_periods();
+    let log_rows = match max_periods {
+        Some(n) => (n / u64::from(cfg.log.every) + 2) as usize,
+        None => cfg.log.ring_rows,
+    };
+    let loop_cfg = LoopConfig {
+        mode: match cfg.mode {
+            Mode::Realtime => LoopMode::Realtime,
+            Mode::Lockstep => LoopMode::Lockstep,
+        },
+        period_ns: cfg.period_ns,
+        command_validity_ns: cfg.command_validity_ns(),
+        lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,
+        status_every: cfg.status_every,
+        max_periods,
+        alloc_warmup_cycles: cfg.alloc_warmup_cycles,
+        log_every: cfg.log.every,
+        log_rows,
+        settle_s: scenario.settle_s,
+    };
+    let safety = SafetyConfig {
+        state_timeout_ns: cfg.state_timeout_ns(),
+        rearm_good_states: cfg.rearm_good_states,
+        limits: cfg.limits,
+    };
+    let hlog_path = dir.join("latency.hlog");
+    let hlog = IntervalLog::create(
+        &hlog_path,
+        &metric::TAGS,
+        cfg.latency.interval_ms * 1_000_000,
+        cfg.latency.interval_slots,
+        ipc::monotonic_ns(),
+    )
+    .map_err(|e| Fail::Run(format!("{}: {e}", hlog_path.display())))?;
+    let mut ctl = Controller::new(ports, MonotonicClock, loop_cfg, law, safety, Some(hlog));
+
+    // Real-time set-up of this thread (after every allocation above).
+    let rt_report = rt::setup_thread(&RtRequest {
+        thread_name: Some(LOOP_THREAD.into()),
+        lock_memory: cfg.lock_memory,
+        priority: cfg.priority,
+        cpu: cfg.cpu(),
+        prefault_stack_kib: cfg.prefault_stack_kib,
+    });
+    for w in rt_report.warnings() {
+        eprintln!("omm-controller: {w}");
+    }
+    let duration = match max_periods {
+        Some(_) => format!("{} s", cfg.duration_s),
+        None => "until SIGINT/SIGTERM".to_string(),
+    };
+    println!(
+        "omm-controller: robot {robot}, {}, {} mode, period {} µs, {duration}; real-time: {}",
+        cfg.controller.name(),
+        cfg.mode.name(),
+        cfg.period_ns as f64 / 1000.0,
+        rt_report.one_line()
+    );
+
+    let stop = ctl.run(&rt::stop_requested);
+    ctl.shutdown();
+    rt::set_normal_priority();
+
+    // Outputs (not real-time).
+    let hlog_stats = match ctl.finish_interval_log() {
+        Some(Ok(s)) => Some(s),
+        Some(Err(e)) => {
+            eprintln!("omm-controller: {}: {e}", hlog_path.display());
+            None
+        }
+        None => None,
+    };
+    let report = ctl.report();
+    let mem = rt::mem_usage();
+    let mut files = vec![hlog_path.display().to_string()];
+    for (name, h) in ctl.histograms().named() {
+        let p = dir.join(format!("{name}.hgrm"));
+        h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
+        files.push(p.display().to_string());
+    }
+    let traj = dir.join("trajectory.csv");
+    omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
+    files.push(traj.display().to_string());
+
+    let mut summary = serde_json::to_value(&report).map_err(|e| Fail::Run(e.to_string()))?;
+    let sim_span = report.sim_time_s[1] - report.sim_time_s[0];
+    let extra = serde_json::json!({
+        "program": "omm-controller",
+        "robot": robot,
+        "mode": cfg.mode.name(),
+        "controller": cfg.controller.name(),
+        "scenario": scenario.name,
+        "period_ns": cfg.period_ns,
+        "armed_cycles": report.stats.armed_cycles,
+        "loop_allocations": {
+            "count": report.loop_allocations.count,
+            "bytes": report.loop_allocations.bytes,
+            "armed_cycles": report.stats.armed_cycles,
+            "warmup_cycles": cfg.alloc_warmup_cycles,
+            "counting_active": counting,
+        },
+        "rss_kb": mem.rss_kb,
+        "hwm_kb": mem.hwm_kb,
+        "locked_kb": mem.locked_kb,
+        "speed_x_realtime": if report.wall_s > 0.0 { sim_span / report.wall_s } else { 0.0 },
+        "interval_log": hlog_stats,
+        "rt": rt_report,
+        "dead_nodes_cleaned": cleaned,
+        "config": cfg,
+        "files": files,
+    });
+    if let (Some(s), Some(e)) = (summary.as_object_mut(), extra.as_object()) {
+        for (k, v) in e {
+            s.insert(k.clone(), v.clone());
+        }
+    }
+    let spath = dir.join("summary.json");
+    std::fs::write(
+        &spath,
+        serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n",
+    )
+    .map_err(|e| Fail::Run(format!("{}: {e}", spath.display())))?;
+
+    let st = &report.stats;
+    println!(
+        "omm-controller: stopped ({}): {} cycles, {} overruns, {} hold cycles, {} faults, {} seq gaps; \
+         loop allocations {} ({} B) over {} armed cycles; RSS {} KiB (peak {} KiB)",
+        match stop {
+            omm_controller::runtime::StopReason::Duration => "duration",
+            omm_controller::runtime::StopReason::Signal => "signal",
+        },
+        st.cycles,
+        st.overruns,
+        st.hold_cycles,
+        report.faults,
+        report.seq_gaps,
+        report.loop_allocations.count,
+        report.loop_allocations.bytes,
+        st.armed_cycles,
+        mem.rss_kb,
+        mem.hwm_kb
+    );
+    let t = &report.tracking;
+    if t.samples > 0 {
+        println!(
+            "omm-controller: tracking RMS after {} s: x {:.4} y {:.4} θb {:.4} θ1 {:.4} θ2 {:.4} θ3 {:.4}",
+            t.settle_s,
+            t.rms_after_settle[0],
+            t.rms_after_settle[1],
+            t.rms_after_settle[2],
+            t.rms_after_settle[3],
+            t.rms_after_settle[4],
+            t.rms_after_settle[5]
+        );
+    }
+    print_percentile_table(&ctl.histograms().named());
+    println!("omm-controller: wrote {}", dir.display());
+    Ok(())
+}
