@@ -260,9 +260,11 @@ fn loop_thread(
             .map_err(ipc_err)?;
     let command = match cmd_ch.sender() {
         Ok(s) => s,
-        Err(IpcError::PublisherLimit { .. }) => return Err(Fail::Owned(format!(
+        Err(IpcError::PublisherLimit { .. }) => {
+            return Err(Fail::Owned(format!(
             "another controller owns robot {robot} (omm/{robot}/command has its single publisher)"
-        ))),
+        )))
+        }
         Err(e) => return Err(ipc_err(e)),
     };
     let state_ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
@@ -369,6 +371,7 @@ fn loop_thread(
         "controller": cfg.controller.name(),
         "scenario": scenario.name,
         "period_ns": cfg.period_ns,
+        "histogram_value_unit": "ns (the .hgrm Value column and latency.hlog values; scaling ratio 1)",
         "armed_cycles": report.stats.armed_cycles,
         "loop_allocations": {
             "count": report.loop_allocations.count,
