@@ -12,6 +12,7 @@ mod cli;
 use cli::CliError;
 
 // ADD A SUBCOMMAND (1/3): its module.
+mod cmd_bench;
 mod cmd_model;
 mod cmd_run;
 mod cmd_sim;
@@ -34,6 +35,8 @@ enum Command {
     Sim(cmd_sim::Args),
     /// Launch omm-plant and omm-controller as two processes over iceoryx2; summary, latencies, plots.
     Run(cmd_run::Args),
+    /// Benchmark omm's timing against cyclictest and a raw iceoryx2 ping-pong; RESULTS.md, .hgrm, plots.
+    Bench(cmd_bench::Args),
 }
 
 fn main() -> Result<ExitCode, CliError> {
@@ -46,5 +49,6 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Model(args) => cmd_model::run(args),
         Command::Run(args) => cmd_run::run(args),
         Command::Sim(args) => cmd_sim::run(args),
+        Command::Bench(args) => cmd_bench::run(args),
     }
 }

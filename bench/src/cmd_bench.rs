@@ -1,0 +1,1179 @@
+//! `omm bench`: omm's timing against the field's reference tools, side by
+//! side in one run, as ratios.
+//!
+//! ```text
+//! omm bench [--duration S] [--window S] [--out DIR] [--priority P] [--cpu N]
+//! ```
+//!
+//! Measured in interleaved windows (see `benchkit/report.rs`, "Method"):
+//!
+//! | quantity | omm | baseline |
+//! |---|---|---|
+//! | wake-up latency | `omm-controller` realtime (`omm-plant` beside it) | `cyclictest -m -p P -i 1000 -t 1 -a N -q -h …` |
+//! | round trip | `omm-plant` ⇄ `omm-controller` lockstep | `omm-pingpong` (raw iceoryx2, same payloads and wake) |
+//! | wake-up under load | the same, `stress-ng --cpu 1 --cpu-method matrixprod` on the other core | the same |
+//! | step compute | `ArmLaw::update` AHC / CTC, 7 / 25 / 100 / 400 nodes, in process | timer floor |
+//!
+//! `--duration S` is the measured time **per quantity** (each is measured
+//! for S seconds in total, in windows of `--window` seconds), so a run takes
+//! about 6 × S plus start-up. cyclictest and stress-ng are optional: when
+//! missing, the run says how to install them and measures the rest.
+//!
+//! Outputs in DIR: `<quantity>.hgrm` (ns), `wake.png`, `round_trip.png`,
+//! `node_scaling.png`, `bench.json`, `RESULTS.md`, and per window the
+//! tools' own files and logs under `windows/`. Run from the repository,
+//! it also rewrites `bench/RESULTS.md` (unless `--no-update-results`).
+
+#[path = "benchkit/mod.rs"]
+mod benchkit;
+
+use crate::cli::CliError;
+use benchkit::compute::{self, StepBench};
+use benchkit::hist::{self, new_hist, Hist};
+use benchkit::plots::{self, Curve};
+use benchkit::procs::{self, Proc};
+use benchkit::report::{self, Ratio, Report, Row, Scaling};
+use omm_shared::rt;
+use omm_shared::scenario::ControllerKind;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// Arguments of `omm bench`.
+#[derive(Debug, clap::Args)]
+pub struct Args {
+    /// Measured time per quantity [s] (the run takes about 6× this plus start-up).
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    duration: f64,
+    /// Length of one window [s] (default: 10, at most half of --duration).
+    #[arg(long)]
+    window: Option<f64>,
+    /// Output directory (created).
+    #[arg(long, default_value = "out/bench")]
+    out: PathBuf,
+    /// SCHED_FIFO priority of the controller, cyclictest and the pong side
+    /// (the plant side runs at P − 10).
+    #[arg(long, default_value_t = 80)]
+    priority: i32,
+    /// CPU of the controller, cyclictest and the pong side (default: the
+    /// last one); the plant side and stress-ng take another one.
+    #[arg(long)]
+    cpu: Option<usize>,
+    /// Robot name prefix of the windows' services (`<robot>-<window>`).
+    #[arg(long, default_value = "bench")]
+    robot: String,
+    /// Timed steps per controller configuration (default: 2000 × duration,
+    /// at most 100 000).
+    #[arg(long)]
+    steps: Option<usize>,
+    /// Do not hold /dev/cpu_dma_latency at 0 during the run (and run
+    /// cyclictest with --laptop, which then does not either).
+    #[arg(long)]
+    no_cpu_dma_latency: bool,
+    /// Do not rewrite bench/RESULTS.md even when run from the repository.
+    #[arg(long)]
+    no_update_results: bool,
+}
+
+/// Node counts of the scaling measurement (the first is the default, 7).
+const NODES: [usize; 4] = [7, 25, 100, 400];
+/// cyclictest's histogram range [µs] (`-h`); beyond it only the count and the max are known.
+const CYCLICTEST_HIST_US: u64 = 100_000;
+/// Marker `omm-plant` prints once its services are open.
+const PLANT_READY_MARK: &str = "real-time set-up";
+/// Time a child gets to start or finish beyond its window.
+const SLACK: Duration = Duration::from_secs(30);
+
+/// One kind of window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Win {
+    OmmWake { load: bool },
+    Cyclictest { load: bool },
+    OmmRoundTrip,
+    PingPong,
+}
+
+impl Win {
+    fn slug(self) -> &'static str {
+        match self {
+            Win::OmmWake { load: false } => "omm-wake",
+            Win::OmmWake { load: true } => "omm-wake-load",
+            Win::Cyclictest { load: false } => "cyclictest",
+            Win::Cyclictest { load: true } => "cyclictest-load",
+            Win::OmmRoundTrip => "omm-round-trip",
+            Win::PingPong => "pingpong",
+        }
+    }
+}
+
+/// Where and how everything runs.
+struct Plan {
+    dir: PathBuf,
+    window: f64,
+    rotations: usize,
+    steps_per_window: usize,
+    cpu: usize,
+    other_cpu: Option<usize>,
+    priority: i32,
+    plant_priority: i32,
+    robot: String,
+    laptop: bool,
+    plant: Option<PathBuf>,
+    controller: Option<PathBuf>,
+    pingpong: Option<PathBuf>,
+    cyclictest: Option<PathBuf>,
+    stress: Option<PathBuf>,
+    /// cyclictest samples beyond its histogram, all windows.
+    overflows: std::cell::Cell<u64>,
+}
+
+/// Aggregated histograms and their window counts.
+#[derive(Default)]
+struct Agg {
+    h: BTreeMap<&'static str, (Hist, u32)>,
+}
+
+impl Agg {
+    fn add(&mut self, key: &'static str, h: &Hist) {
+        self.add_windows(key, h, 1);
+    }
+    fn add_windows(&mut self, key: &'static str, h: &Hist, windows: u32) {
+        let e = self.h.entry(key).or_insert_with(|| (new_hist(), 0));
+        hist::add(&mut e.0, h);
+        e.1 += windows;
+    }
+    fn get(&self, key: &str) -> Option<&Hist> {
+        self.h.get(key).map(|e| &e.0).filter(|h| !h.is_empty())
+    }
+}
+
+fn read_hgrm(path: &Path) -> Result<Hist, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    hist::parse_hgrm(&text).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+fn sleep_checked(d: Duration, procs: &mut [&mut Proc]) -> Result<(), String> {
+    let t0 = Instant::now();
+    while t0.elapsed() < d {
+        if rt::stop_requested() {
+            return Err("interrupted".into());
+        }
+        for p in procs.iter_mut() {
+            if let Some(s) = p.poll() {
+                return Err(format!(
+                    "{} ended early ({}): {}",
+                    p.name,
+                    procs::describe(s),
+                    p.tail()
+                ));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    Ok(())
+}
+
+fn wait_ready(p: &mut Proc) -> Result<(), String> {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = p.poll() {
+            return Err(format!(
+                "{} failed at start-up ({}): {}",
+                p.name,
+                procs::describe(s),
+                p.tail()
+            ));
+        }
+        if p.log_text().contains(PLANT_READY_MARK) {
+            return Ok(());
+        }
+        if rt::stop_requested() {
+            return Err("interrupted".into());
+        }
+        if t0.elapsed() > SLACK {
+            return Err(format!(
+                "{} did not come up within {} s: {}",
+                p.name,
+                SLACK.as_secs(),
+                p.tail()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+fn finish(p: &mut Proc, timeout: Duration) -> Result<(), String> {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = p.poll() {
+            return if s.success() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{} failed ({}): {}",
+                    p.name,
+                    procs::describe(s),
+                    p.tail()
+                ))
+            };
+        }
+        if rt::stop_requested() {
+            p.stop();
+            return Err("interrupted".into());
+        }
+        if t0.elapsed() > timeout {
+            p.stop();
+            return Err(format!(
+                "{} did not finish within {:.0} s; stopped it",
+                p.name,
+                timeout.as_secs_f64()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn stopped_ok(p: &mut Proc) -> Result<(), String> {
+    let s = p.stop();
+    if s.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} failed ({}): {}",
+            p.name,
+            procs::describe(s),
+            p.tail()
+        ))
+    }
+}
+
+impl Plan {
+    fn s(v: impl ToString) -> String {
+        v.to_string()
+    }
+
+    fn plant_args(&self, robot: &str, dir: &Path, mode: &str) -> Vec<String> {
+        let mut a: Vec<String> = vec![
+            "--robot".into(),
+            robot.into(),
+            "--mode".into(),
+            mode.into(),
+            "--out".into(),
+            dir.display().to_string(),
+            "--priority".into(),
+            Self::s(self.plant_priority),
+        ];
+        if let Some(c) = self.other_cpu {
+            a.extend(["--cpu".into(), Self::s(c)]);
+        }
+        a
+    }
+
+    fn controller_args(&self, robot: &str, dir: &Path, mode: &str) -> Vec<String> {
+        vec![
+            "--robot".into(),
+            robot.into(),
+            "--mode".into(),
+            mode.into(),
+            "--controller".into(),
+            "ahc".into(),
+            "--out".into(),
+            dir.display().to_string(),
+            "--cpu".into(),
+            Self::s(self.cpu),
+            "--priority".into(),
+            Self::s(self.priority),
+        ]
+    }
+
+    fn cyclictest_args(&self) -> Vec<String> {
+        let loops = ((self.window * 1000.0).round() as u64).max(1);
+        let mut a: Vec<String> = [
+            "-m",
+            "-p",
+            &Self::s(self.priority),
+            "-i",
+            "1000",
+            "-t",
+            "1",
+            "-a",
+            &Self::s(self.cpu),
+            "-q",
+            "-h",
+            &Self::s(CYCLICTEST_HIST_US),
+            "-l",
+            &Self::s(loops),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        if self.laptop {
+            a.push("--laptop".into());
+        }
+        a
+    }
+
+    fn stress_args(&self) -> Vec<String> {
+        let other = self.other_cpu.unwrap_or(0);
+        vec![
+            "--cpu".into(),
+            "1".into(),
+            "--cpu-method".into(),
+            "matrixprod".into(),
+            "--taskset".into(),
+            Self::s(other),
+            // A safety net: stress-ng ends by itself even if we were killed.
+            "--timeout".into(),
+            format!("{}s", (self.window * 2.0 + 60.0).ceil() as u64),
+            "--quiet".into(),
+        ]
+    }
+
+    fn wd(&self) -> Duration {
+        Duration::from_secs_f64(self.window)
+    }
+
+    /// Runs one window; returns the histograms it produced.
+    fn run_window(
+        &self,
+        w: Win,
+        dir: &Path,
+        robot: &str,
+    ) -> Result<Vec<(&'static str, Hist)>, String> {
+        std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+        match w {
+            Win::OmmWake { load } => {
+                let (plant, ctl) = (
+                    self.plant.as_ref().unwrap(),
+                    self.controller.as_ref().unwrap(),
+                );
+                let mut pa = self.plant_args(robot, dir, "realtime");
+                pa.extend(["--duration".into(), format!("{}", self.window + 20.0)]);
+                let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
+                wait_ready(&mut p)?;
+                let mut ca = self.controller_args(robot, dir, "realtime");
+                ca.extend(["--duration".into(), format!("{}", self.window)]);
+                let mut c = Proc::spawn(
+                    "omm-controller",
+                    ctl,
+                    &ca,
+                    dir.join("controller.log"),
+                    false,
+                )?;
+                finish(&mut c, self.wd() + SLACK)?;
+                stopped_ok(&mut p)?;
+                let cdir = dir.join("controller");
+                let wake = read_hgrm(&cdir.join("wake.hgrm"))?;
+                let mut out = vec![(if load { "wake_omm_load" } else { "wake_omm" }, wake)];
+                if !load {
+                    out.push(("cycle_omm", read_hgrm(&cdir.join("compute.hgrm"))?));
+                }
+                Ok(out)
+            }
+            Win::Cyclictest { load } => {
+                let exe = self.cyclictest.as_ref().unwrap();
+                let log = dir.join("cyclictest.txt");
+                let mut p = Proc::spawn("cyclictest", exe, &self.cyclictest_args(), log, false)?;
+                finish(&mut p, self.wd() + SLACK)?;
+                let text = p.log_text();
+                let c = hist::parse_cyclictest(&text).map_err(|e| format!("cyclictest: {e}"))?;
+                // Keep only the non-empty bins on disk (the full output has one line per µs).
+                let compact: String = text
+                    .lines()
+                    .filter(|l| !l.ends_with(" 000000"))
+                    .map(|l| format!("{l}\n"))
+                    .collect();
+                let _ = std::fs::write(dir.join("cyclictest.txt"), compact);
+                if c.overflows > 0 {
+                    self.overflows.set(self.overflows.get() + c.overflows);
+                }
+                Ok(vec![(
+                    if load {
+                        "wake_cyclictest_load"
+                    } else {
+                        "wake_cyclictest"
+                    },
+                    c.hist,
+                )])
+            }
+            Win::OmmRoundTrip => {
+                let (plant, ctl) = (
+                    self.plant.as_ref().unwrap(),
+                    self.controller.as_ref().unwrap(),
+                );
+                let pa = self.plant_args(robot, dir, "lockstep");
+                let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
+                wait_ready(&mut p)?;
+                let ca = self.controller_args(robot, dir, "lockstep");
+                let mut c = Proc::spawn(
+                    "omm-controller",
+                    ctl,
+                    &ca,
+                    dir.join("controller.log"),
+                    false,
+                )?;
+                sleep_checked(self.wd(), &mut [&mut p, &mut c])?;
+                // The plant first: it measures the round trip.
+                stopped_ok(&mut p)?;
+                stopped_ok(&mut c)?;
+                Ok(vec![(
+                    "round_trip_omm",
+                    read_hgrm(&dir.join("plant").join("round_trip.hgrm"))?,
+                )])
+            }
+            Win::PingPong => {
+                let exe = self.pingpong.as_ref().unwrap();
+                let mut a = vec![
+                    "--duration".into(),
+                    format!("{}", self.window),
+                    "--out".into(),
+                    dir.display().to_string(),
+                    "--robot".into(),
+                    robot.into(),
+                    "--cpu".into(),
+                    Self::s(self.cpu),
+                    "--priority".into(),
+                    Self::s(self.priority),
+                    "--plant-priority".into(),
+                    Self::s(self.plant_priority),
+                ];
+                if let Some(c) = self.other_cpu {
+                    a.extend(["--plant-cpu".into(), Self::s(c)]);
+                }
+                let mut p = Proc::spawn("omm-pingpong", exe, &a, dir.join("pingpong.log"), false)?;
+                finish(&mut p, self.wd() + SLACK)?;
+                Ok(vec![(
+                    "round_trip_pingpong",
+                    read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))?,
+                )])
+            }
+        }
+    }
+}
+
+/// Holds `/dev/cpu_dma_latency` at 0 µs while alive (what cyclictest does
+/// by default), so every window — omm's and the baselines' — runs with the
+/// same CPU idle-state policy.
+struct DmaLatency {
+    _file: Option<std::fs::File>,
+}
+
+impl DmaLatency {
+    fn hold() -> (Self, String) {
+        use std::io::Write;
+        match std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/cpu_dma_latency")
+        {
+            Ok(mut f) => match f.write_all(&0i32.to_ne_bytes()) {
+                Ok(()) => (
+                    Self { _file: Some(f) },
+                    "/dev/cpu_dma_latency held at 0 µs for the whole run (as cyclictest does), for omm and the baselines alike".into(),
+                ),
+                Err(e) => (Self { _file: None }, format!("/dev/cpu_dma_latency not set ({e})")),
+            },
+            Err(e) => (Self { _file: None }, format!("/dev/cpu_dma_latency not set ({e})")),
+        }
+    }
+}
+
+fn find_repo_results() -> Option<PathBuf> {
+    let cwd = std::env::current_dir().ok()?;
+    cwd.ancestors().find_map(|d| {
+        let toml = std::fs::read_to_string(d.join("bench/Cargo.toml")).ok()?;
+        toml.contains("name = \"omm-bench\"")
+            .then(|| d.join("bench/RESULTS.md"))
+    })
+}
+
+fn quote(a: &str) -> String {
+    if !a.is_empty()
+        && a.chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+".contains(c))
+    {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', "'\\''"))
+    }
+}
+
+/// Runs the benchmark.
+pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    if !(args.duration.is_finite() && args.duration >= 0.2 && args.duration <= 1e5) {
+        return Err(CliError::arg(
+            "--duration",
+            format!("{} must be in [0.2, 1e5] s", args.duration),
+        ));
+    }
+    let window = args
+        .window
+        .unwrap_or_else(|| (args.duration / 2.0).clamp(0.2, 10.0));
+    if !(window.is_finite() && window >= 0.1 && window <= args.duration) {
+        return Err(CliError::arg(
+            "--window",
+            format!("{window} must be in [0.1, --duration] s"),
+        ));
+    }
+    if !(0..=99).contains(&args.priority) {
+        return Err(CliError::arg(
+            "--priority",
+            format!("{} must be in 0..=99 (0 = SCHED_OTHER)", args.priority),
+        ));
+    }
+    omm_shared::abi::validate_robot_name(&format!("{}-000", args.robot))
+        .map_err(|m| CliError::arg("--robot", m))?;
+    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cpu = args.cpu.unwrap_or(ncpu - 1);
+    if cpu >= ncpu {
+        return Err(CliError::arg(
+            "--cpu",
+            format!("{cpu} is not available (CPUs 0..={})", ncpu - 1),
+        ));
+    }
+    let rotations = ((args.duration / window).round() as usize).max(1);
+    let window = args.duration / rotations as f64;
+    let steps = args
+        .steps
+        .unwrap_or(((args.duration * 2000.0) as usize).clamp(2000, 100_000));
+    if steps == 0 {
+        return Err(CliError::arg("--steps", "must be ≥ 1"));
+    }
+    let dir = args.out.clone();
+    std::fs::create_dir_all(dir.join("windows"))
+        .map_err(|e| CliError::arg("--out", format!("{}: {e}", dir.display())))?;
+    rt::install_stop_handler().map_err(CliError::msg)?;
+
+    let mut notes: Vec<String> = Vec::new();
+    let plant = procs::sibling("omm-plant");
+    let controller = procs::sibling("omm-controller");
+    if plant.is_none() || controller.is_none() {
+        notes.push("omm's wake-up and round-trip windows skipped: `omm-plant`/`omm-controller` not found next to `omm` (build them with `cargo build --release --workspace`)".into());
+    }
+    let pingpong = procs::sibling("omm-pingpong");
+    if pingpong.is_none() {
+        notes.push("ping-pong skipped: `omm-pingpong` not found next to `omm` (`cargo build --release -p omm-bench`)".into());
+    }
+    let cyclictest = procs::on_path("cyclictest");
+    if cyclictest.is_none() {
+        let m = "cyclictest not installed: the wake-up baseline is skipped. Install it with `apt-get install rt-tests` (Debian/Ubuntu; `dnf install rt-tests` on Fedora)";
+        eprintln!("omm bench: {m}");
+        notes.push(m.into());
+    }
+    let other_cpu = (0..ncpu).find(|&c| c != cpu);
+    let mut stress = procs::on_path("stress-ng");
+    if stress.is_none() {
+        let m = "stress-ng not installed: the under-load windows are skipped. Install it with `apt-get install stress-ng`";
+        eprintln!("omm bench: {m}");
+        notes.push(m.into());
+    } else if other_cpu.is_none() {
+        notes
+            .push("one CPU only: no other core to load; the under-load windows are skipped".into());
+        stress = None;
+    }
+    let plan = Plan {
+        dir: dir.clone(),
+        window,
+        rotations,
+        steps_per_window: steps.div_ceil(rotations),
+        cpu,
+        other_cpu,
+        priority: args.priority,
+        plant_priority: if args.priority > 0 {
+            (args.priority - 10).max(1)
+        } else {
+            0
+        },
+        robot: args.robot.clone(),
+        laptop: args.no_cpu_dma_latency,
+        plant,
+        controller,
+        pingpong,
+        cyclictest,
+        stress,
+        overflows: std::cell::Cell::new(0),
+    };
+    let (_dma, dma_note) = if args.no_cpu_dma_latency {
+        (
+            DmaLatency { _file: None },
+            "/dev/cpu_dma_latency left alone (--no-cpu-dma-latency; cyclictest with --laptop)"
+                .to_string(),
+        )
+    } else {
+        DmaLatency::hold()
+    };
+
+    // The rotation: pairs (omm, baseline), order flipped every other rotation.
+    let omm = plan.plant.is_some() && plan.controller.is_some();
+    let mut pairs: Vec<[Option<Win>; 2]> = vec![
+        [
+            omm.then_some(Win::OmmWake { load: false }),
+            plan.cyclictest
+                .as_ref()
+                .map(|_| Win::Cyclictest { load: false }),
+        ],
+        [
+            omm.then_some(Win::OmmRoundTrip),
+            plan.pingpong.as_ref().map(|_| Win::PingPong),
+        ],
+    ];
+    if plan.stress.is_some() {
+        pairs.push([
+            omm.then_some(Win::OmmWake { load: true }),
+            plan.cyclictest
+                .as_ref()
+                .map(|_| Win::Cyclictest { load: true }),
+        ]);
+    }
+    let per_rotation: usize = pairs.iter().flatten().flatten().count();
+    let total_windows = per_rotation * rotations;
+    println!(
+        "omm bench: {rotations} rotation{} × {per_rotation} windows of {window:.1} s (+ compute), ≈ {:.0} s; controller side on cpu {cpu} (SCHED_FIFO {}), plant side on cpu {} ({}), out {}",
+        if rotations == 1 { "" } else { "s" },
+        total_windows as f64 * (window + 0.5) + rotations as f64 * 2.0,
+        args.priority,
+        other_cpu.map_or("-".into(), |c| c.to_string()),
+        plan.plant_priority,
+        dir.display()
+    );
+
+    // Compute benches: built before the windows (settling the simulation takes a while).
+    let mut benches: Vec<StepBench> = Vec::new();
+    for (kind, nodes) in [
+        (ControllerKind::Ahc, NODES[0]),
+        (ControllerKind::Ctc, NODES[0]),
+    ]
+    .into_iter()
+    .chain(NODES[1..].iter().map(|&n| (ControllerKind::Ahc, n)))
+    {
+        benches.push(StepBench::new(kind, nodes).map_err(CliError::msg)?);
+    }
+    let step_keys: Vec<&'static str> = vec![
+        "step_ahc",
+        "step_ctc",
+        "step_ahc_25",
+        "step_ahc_100",
+        "step_ahc_400",
+    ];
+    let mut step_hists: Vec<Hist> = benches.iter().map(|_| new_hist()).collect();
+    let mut floor = new_hist();
+
+    let mut agg = Agg::default();
+    let mut failures: Vec<String> = Vec::new();
+    let mut idx = 0usize;
+    let mut compute_windows = 0u32;
+    let mut cyclictest_broken = false;
+    let started = Instant::now();
+    'rotations: for r in 0..rotations {
+        for pair in &pairs {
+            let mut order: Vec<Win> = pair.iter().flatten().copied().collect();
+            if r % 2 == 1 {
+                order.reverse();
+            }
+            let load = matches!(
+                order.first(),
+                Some(Win::OmmWake { load: true } | Win::Cyclictest { load: true })
+            );
+            let mut stress_proc = None;
+            if load && !order.is_empty() {
+                let log = plan.dir.join("windows").join(format!("stress-ng-{r}.log"));
+                match Proc::spawn(
+                    "stress-ng",
+                    plan.stress.as_ref().unwrap(),
+                    &plan.stress_args(),
+                    log,
+                    true,
+                ) {
+                    Ok(p) => {
+                        std::thread::sleep(Duration::from_millis(300));
+                        stress_proc = Some(p);
+                    }
+                    Err(e) => {
+                        notes.push(format!(
+                            "stress-ng could not start, load windows skipped: {e}"
+                        ));
+                        continue;
+                    }
+                }
+            }
+            for w in order {
+                if cyclictest_broken && matches!(w, Win::Cyclictest { .. }) {
+                    continue;
+                }
+                idx += 1;
+                let wdir = plan
+                    .dir
+                    .join("windows")
+                    .join(format!("{idx:03}-{}", w.slug()));
+                let robot = format!("{}-{idx:03}", plan.robot);
+                print!("[{idx}/{total_windows}] {} ({window:.1} s) … ", w.slug());
+                use std::io::Write;
+                let _ = std::io::stdout().flush();
+                match plan.run_window(w, &wdir, &robot) {
+                    Ok(hs) => {
+                        let mut parts = Vec::new();
+                        for (k, h) in hs {
+                            let p = hist::percentiles(&h);
+                            parts.push(format!(
+                                "{k} p50 {} p99 {} max {} µs",
+                                report::us(p.p50),
+                                report::us(p.p99),
+                                report::us(p.max)
+                            ));
+                            agg.add(k, &h);
+                        }
+                        println!("{}", parts.join("; "));
+                    }
+                    Err(e) => {
+                        println!("FAILED");
+                        eprintln!("omm bench: window {idx} ({}): {e}", w.slug());
+                        if matches!(w, Win::Cyclictest { .. }) {
+                            // A baseline tool that cannot run here (e.g. not
+                            // permitted SCHED_FIFO/mlockall) is a remark, not
+                            // a failure of omm; it is not retried.
+                            cyclictest_broken = true;
+                            notes.push(format!(
+                                "cyclictest failed, its remaining windows skipped: window {idx}: {e}"
+                            ));
+                        } else {
+                            failures.push(format!("window {idx} ({}): {e}", w.slug()));
+                        }
+                        if rt::stop_requested() {
+                            break 'rotations;
+                        }
+                    }
+                }
+            }
+            if let Some(mut p) = stress_proc {
+                p.stop_with(libc::SIGINT);
+            }
+        }
+        // Compute: a short window every rotation.
+        compute_windows += 1;
+        let warnings = compute::window(
+            &mut benches,
+            &mut step_hists,
+            &mut floor,
+            plan.steps_per_window,
+            plan.priority,
+            Some(plan.cpu),
+        );
+        if r == 0 {
+            for w in warnings {
+                eprintln!("omm bench: compute: {w}");
+            }
+        }
+        let p = hist::percentiles(&step_hists[0]);
+        println!(
+            "[rotation {}/{rotations}] compute: AHC step p50 {} µs (running total of {} steps)",
+            r + 1,
+            report::us(p.p50),
+            p.count
+        );
+        if rt::stop_requested() {
+            failures.push("interrupted (SIGINT/SIGTERM): partial results".into());
+            break;
+        }
+    }
+    for (k, h) in step_keys.iter().zip(&step_hists) {
+        agg.add_windows(k, h, compute_windows);
+    }
+    agg.add_windows("timer_floor", &floor, compute_windows);
+    println!(
+        "omm bench: measured in {:.0} s",
+        started.elapsed().as_secs_f64()
+    );
+
+    let report = build_report(&args, &plan, &agg, notes, failures.clone(), dma_note);
+    write_outputs(&args, &plan, &agg, &report)?;
+    if failures.is_empty() {
+        Ok(ExitCode::SUCCESS)
+    } else {
+        eprintln!(
+            "omm bench: {} window(s) failed; see the remarks in {}",
+            failures.len(),
+            dir.join("RESULTS.md").display()
+        );
+        Ok(ExitCode::from(1))
+    }
+}
+
+/// Row labels, in table order.
+fn label(key: &str, plan: &Plan) -> String {
+    let other = plan.other_cpu.map_or("-".into(), |c| c.to_string());
+    match key {
+        "wake_omm" => "wake-up latency: omm-controller (realtime)".into(),
+        "wake_cyclictest" => "wake-up latency: cyclictest".into(),
+        "wake_omm_load" => {
+            format!("wake-up latency under load: omm-controller, stress-ng on cpu {other}")
+        }
+        "wake_cyclictest_load" => {
+            format!("wake-up latency under load: cyclictest, stress-ng on cpu {other}")
+        }
+        "round_trip_omm" => "round trip: omm-plant → omm-controller → omm-plant (lockstep)".into(),
+        "round_trip_pingpong" => "round trip: omm-pingpong (raw iceoryx2, same payloads)".into(),
+        "cycle_omm" => "controller cycle work (read → publish) in omm-controller".into(),
+        "step_ahc" => "AHC step (7 nodes), in process".into(),
+        "step_ctc" => "CTC step, in process".into(),
+        "step_ahc_25" => "AHC step, 25 nodes".into(),
+        "step_ahc_100" => "AHC step, 100 nodes".into(),
+        "step_ahc_400" => "AHC step, 400 nodes".into(),
+        "timer_floor" => "timer floor: two CLOCK_MONOTONIC reads".into(),
+        k => k.into(),
+    }
+}
+
+const ORDER: [&str; 13] = [
+    "wake_omm",
+    "wake_cyclictest",
+    "wake_omm_load",
+    "wake_cyclictest_load",
+    "round_trip_omm",
+    "round_trip_pingpong",
+    "cycle_omm",
+    "step_ahc",
+    "step_ctc",
+    "step_ahc_25",
+    "step_ahc_100",
+    "step_ahc_400",
+    "timer_floor",
+];
+
+fn build_report(
+    args: &Args,
+    plan: &Plan,
+    agg: &Agg,
+    mut notes: Vec<String>,
+    failures: Vec<String>,
+    dma_note: String,
+) -> Report {
+    let pct = |k: &str| agg.get(k).map(hist::percentiles);
+    let rows: Vec<Row> = ORDER
+        .iter()
+        .filter_map(|&k| {
+            let (h, n) = agg.h.get(k)?;
+            (!h.is_empty()).then(|| Row {
+                key: k.into(),
+                label: label(k, plan),
+                windows: *n,
+                p: hist::percentiles(h),
+                note: String::new(),
+            })
+        })
+        .collect();
+    let mut ratios = Vec::new();
+    let mut ratio = |what: String, o: Option<u64>, b: Option<u64>, goal: f64| {
+        if let (Some(o), Some(b)) = (o, b) {
+            let r = o as f64 / b.max(1) as f64;
+            ratios.push(Ratio {
+                what,
+                omm_ns: o,
+                baseline_ns: Some(b),
+                ratio: Some(r),
+                goal: format!("≤ {goal}"),
+                met: Some(r <= goal),
+            });
+        }
+    };
+    let (wo, wc) = (pct("wake_omm"), pct("wake_cyclictest"));
+    ratio(
+        "wake-up p99: omm-controller / cyclictest".into(),
+        wo.map(|p| p.p99),
+        wc.map(|p| p.p99),
+        1.2,
+    );
+    ratio(
+        "wake-up p99.9: omm-controller / cyclictest".into(),
+        wo.map(|p| p.p999),
+        wc.map(|p| p.p999),
+        1.2,
+    );
+    let (lo, lc) = (pct("wake_omm_load"), pct("wake_cyclictest_load"));
+    ratio(
+        "wake-up p99 under load: omm-controller / cyclictest".into(),
+        lo.map(|p| p.p99),
+        lc.map(|p| p.p99),
+        1.2,
+    );
+    ratio(
+        "wake-up p99.9 under load: omm-controller / cyclictest".into(),
+        lo.map(|p| p.p999),
+        lc.map(|p| p.p999),
+        1.2,
+    );
+    ratio(
+        "round trip p50: omm (lockstep) / omm-pingpong".into(),
+        pct("round_trip_omm").map(|p| p.p50),
+        pct("round_trip_pingpong").map(|p| p.p50),
+        1.5,
+    );
+    if let Some(p) = pct("step_ahc") {
+        ratios.push(Ratio {
+            what: "AHC step median (7 nodes, in process)".into(),
+            omm_ns: p.p50,
+            baseline_ns: None,
+            ratio: None,
+            goal: "≤ 1 µs".into(),
+            met: Some(p.p50 <= 1000),
+        });
+    }
+    let scaling: Vec<Scaling> = {
+        let keys = ["step_ahc", "step_ahc_25", "step_ahc_100", "step_ahc_400"];
+        let base = pct(keys[0]).map_or(1, |p| p.p50.max(1));
+        NODES
+            .iter()
+            .zip(keys)
+            .filter_map(|(&n, k)| {
+                pct(k).map(|p| Scaling {
+                    nodes: n,
+                    p,
+                    p50_ratio: p.p50 as f64 / base as f64,
+                })
+            })
+            .collect()
+    };
+    let other = plan.other_cpu.map_or("-".into(), |c| c.to_string());
+    let mut setup = vec![
+        format!(
+            "{} rotation(s) of interleaved windows of {:.1} s; {:.1} s measured per quantity; {} timed steps per controller configuration",
+            plan.rotations, plan.window, args.duration, plan.steps_per_window * plan.rotations
+        ),
+        format!(
+            "Controller side — `omm-controller`, cyclictest, the pong of `omm-pingpong`, the compute thread — on cpu {} at SCHED_FIFO {} with mlockall; plant side — `omm-plant`, the ping — on cpu {other} at SCHED_FIFO {}",
+            plan.cpu, plan.priority, plan.plant_priority
+        ),
+    ];
+    if plan.cyclictest.is_some() {
+        setup.push(format!(
+            "`cyclictest {}`",
+            plan.cyclictest_args().join(" ").replace(
+                &format!("-l {}", ((plan.window * 1000.0).round() as u64).max(1)),
+                "-l <window in ms>"
+            )
+        ));
+    }
+    if plan.stress.is_some() {
+        setup.push(format!(
+            "Load: `stress-ng {}`",
+            plan.stress_args()[..6].join(" ")
+        ));
+    }
+    setup.push(dma_note);
+    notes.extend(failures);
+    if plan.overflows.get() > 0 {
+        notes.push(format!(
+            "cyclictest: {} sample(s) beyond its {} µs histogram, recorded at its maximum (an upper bound)",
+            plan.overflows.get(),
+            CYCLICTEST_HIST_US
+        ));
+    }
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let command = std::iter::once("omm".to_string())
+        .chain(std::env::args().skip(1).map(|a| quote(&a)))
+        .collect::<Vec<_>>()
+        .join(" ");
+    Report {
+        machine: benchkit::machine::describe(),
+        command,
+        date_utc: report::utc(now),
+        out_dir: plan.dir.display().to_string(),
+        setup,
+        ratios,
+        rows,
+        scaling,
+        ctc: pct("step_ctc"),
+        notes,
+        plots: vec![
+            (
+                "Wake-up latency: omm-controller vs cyclictest, idle and under load".into(),
+                "wake.png".into(),
+            ),
+            (
+                "Round trip: omm (lockstep) vs raw iceoryx2 ping-pong".into(),
+                "round_trip.png".into(),
+            ),
+            (
+                "AHC step cost vs RBF node count".into(),
+                "node_scaling.png".into(),
+            ),
+        ],
+    }
+}
+
+fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result<(), CliError> {
+    let dir = &plan.dir;
+    let io = |p: &Path, e: &dyn std::fmt::Display| CliError::msg(format!("{}: {e}", p.display()));
+    for (k, (h, _)) in &agg.h {
+        let p = dir.join(format!("{k}.hgrm"));
+        omm_shared::latency::write_hgrm(h, &p).map_err(|e| io(&p, &e))?;
+    }
+    let curve = |k: &str, label: String, color, dashed| -> Option<Curve> {
+        agg.get(k).map(|h| Curve {
+            label,
+            points: hist::percentile_curve(h),
+            color,
+            dashed,
+            markers: false,
+        })
+    };
+    let other = plan.other_cpu.map_or("-".into(), |c| c.to_string());
+    let wake: Vec<Curve> = [
+        curve("wake_omm", "omm-controller".into(), plots::OMM, false),
+        curve(
+            "wake_cyclictest",
+            "cyclictest".into(),
+            plots::BASELINE,
+            false,
+        ),
+        curve(
+            "wake_omm_load",
+            format!("omm-controller, stress-ng on cpu {other}"),
+            plots::OMM_LOAD,
+            true,
+        ),
+        curve(
+            "wake_cyclictest_load",
+            format!("cyclictest, stress-ng on cpu {other}"),
+            plots::BASELINE_LOAD,
+            true,
+        ),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let title = |t: &str, c: &[Curve]| {
+        if c.is_empty() {
+            format!("{t} — not measured (see RESULTS.md)")
+        } else {
+            t.to_string()
+        }
+    };
+    let wake_png = dir.join("wake.png");
+    plots::percentile_plot(
+        &wake_png,
+        &title(
+            &format!(
+                "Wake-up latency, 1 ms period, cpu {}, SCHED_FIFO {}",
+                plan.cpu, plan.priority
+            ),
+            &wake,
+        ),
+        &wake,
+    )
+    .map_err(CliError::msg)?;
+    let rt_curves: Vec<Curve> = [
+        curve(
+            "round_trip_omm",
+            "omm: plant → controller → plant (lockstep)".into(),
+            plots::OMM,
+            false,
+        ),
+        curve(
+            "round_trip_pingpong",
+            "omm-pingpong: raw iceoryx2, same payloads and wake".into(),
+            plots::BASELINE,
+            false,
+        ),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    plots::percentile_plot(
+        &dir.join("round_trip.png"),
+        &title(
+            "Round trip PlantState (232 B) → Command (112 B)",
+            &rt_curves,
+        ),
+        &rt_curves,
+    )
+    .map_err(CliError::msg)?;
+    let mut sc: Vec<Curve> = Vec::new();
+    let pts = |f: &dyn Fn(&omm_shared::latency::Percentiles) -> u64| -> Vec<(f64, f64)> {
+        report
+            .scaling
+            .iter()
+            .map(|s| (s.nodes as f64, f(&s.p) as f64 / 1000.0))
+            .collect()
+    };
+    if !report.scaling.is_empty() {
+        sc.push(Curve {
+            label: "AHC p50".into(),
+            points: pts(&|p| p.p50),
+            color: plots::OMM,
+            dashed: false,
+            markers: true,
+        });
+        sc.push(Curve {
+            label: "AHC p99".into(),
+            points: pts(&|p| p.p99),
+            color: plots::OMM_LOAD,
+            dashed: true,
+            markers: true,
+        });
+    }
+    if let Some(c) = &report.ctc {
+        let (lo, hi) = (NODES[0] as f64, NODES[NODES.len() - 1] as f64);
+        let v = c.p50 as f64 / 1000.0;
+        sc.push(Curve {
+            label: "CTC p50 (no network)".into(),
+            points: vec![(lo, v), (hi, v)],
+            color: plots::REFERENCE,
+            dashed: true,
+            markers: false,
+        });
+    }
+    plots::scaling_plot(
+        &dir.join("node_scaling.png"),
+        &title("AHC step cost vs RBF node count (in process)", &sc),
+        &NODES,
+        &sc,
+    )
+    .map_err(CliError::msg)?;
+
+    let json = dir.join("bench.json");
+    std::fs::write(
+        &json,
+        serde_json::to_string_pretty(report).expect("plain data") + "\n",
+    )
+    .map_err(|e| io(&json, &e))?;
+    let md = report::markdown(report, None);
+    let results = dir.join("RESULTS.md");
+    std::fs::write(&results, &md).map_err(|e| io(&results, &e))?;
+
+    println!();
+    println!("{}", report::ratio_table(&report.ratios));
+    println!("{}", report::percentile_table(&report.rows));
+    println!(
+        "{}",
+        report::scaling_table(&report.scaling, report.ctc.as_ref())
+    );
+    for n in &report.notes {
+        println!("* {n}");
+    }
+    println!(
+        "omm bench: wrote {} (plots, .hgrm files, bench.json)",
+        results.display()
+    );
+    if !args.no_update_results {
+        if let Some(repo) = find_repo_results() {
+            let rel = pathdiff(dir, repo.parent().and_then(Path::parent));
+            let md = report::markdown(report, Some(&rel));
+            std::fs::write(&repo, md).map_err(|e| io(&repo, &e))?;
+            println!("omm bench: rewrote {}", repo.display());
+        }
+    }
+    Ok(())
+}
+
+/// `dir` relative to the repository root when below it, else as given.
+fn pathdiff(dir: &Path, root: Option<&Path>) -> String {
+    let abs = std::fs::canonicalize(dir).unwrap_or_else(|_| dir.to_path_buf());
+    if let Some(root) = root.and_then(|r| std::fs::canonicalize(r).ok()) {
+        if let Ok(rel) = abs.strip_prefix(&root) {
+            return rel.display().to_string();
+        }
+    }
+    abs.display().to_string()
+}
