@@ -287,7 +287,14 @@ fn print_summary(s: &Value, dir: &Path) {
         num(at(s, &["hold_cycles"])),
         num(at(s, &["seq_gaps"])),
         num(at(s, &["faults"])),
-        num(at(s, &["loop_allocations"])),
+        {
+            let a = at(s, &["loop_allocations"]);
+            if a.is_object() {
+                format!("{} ({} B)", num(at(a, &["count"])), num(at(a, &["bytes"])))
+            } else {
+                num(a)
+            }
+        },
         num(at(s, &["rss_kb"])),
     );
     let p = at(s, &["plant"]);
@@ -553,7 +560,7 @@ mod tests {
     fn merge_keeps_the_required_keys() {
         let ctl = json!({
             "cycles": 100, "overruns": 1, "hold_cycles": 3,
-            "tracking": {"rms_after_settle": [0.0; 6], "max_after_settle": [0.0; 6], "settle_s": 10.0},
+            "tracking": {"rms_after_settle": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "max_after_settle": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "settle_s": 10.0},
             "latency_ns": {"wake": {"p50": 1, "p90": 2, "p99": 3, "p999": 4, "p9999": 5, "max": 6}},
         });
         let plant = json!({"latency_ns": {"round_trip": {"p50": 7, "max": 8}}});
