@@ -255,6 +255,17 @@ fn loop_thread(
     }
     let node = ipc::create_node("omm-controller", &icfg).map_err(ipc_err)?;
     let robot = cfg.robot.clone();
+    let state_ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
+        .map_err(ipc_err)?;
+    let status_ch =
+        Channel::<ControllerStatus>::open(&node, &status_service(&robot), qos::MAX_PUBLISHERS)
+            .map_err(ipc_err)?;
+    // Subscribe before publishing commands: a peer that waits for the command
+    // publisher to appear, then publishes its first state, must find this
+    // subscriber connected (history reaches a late subscriber only on the
+    // publisher's next send).
+    let state_rx = state_ch.receiver().map_err(ipc_err)?;
+    let status_tx = status_ch.sender().map_err(ipc_err)?;
     let cmd_ch =
         Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(ipc_err)?;
@@ -267,15 +278,10 @@ fn loop_thread(
         }
         Err(e) => return Err(ipc_err(e)),
     };
-    let state_ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
-        .map_err(ipc_err)?;
-    let status_ch =
-        Channel::<ControllerStatus>::open(&node, &status_service(&robot), qos::MAX_PUBLISHERS)
-            .map_err(ipc_err)?;
     let ports = IpcPorts {
-        state: state_ch.receiver().map_err(ipc_err)?,
+        state: state_rx,
         command,
-        status: status_ch.sender().map_err(ipc_err)?,
+        status: status_tx,
     };
 
     let max_periods = cfg.duration_periods();
