@@ -12,20 +12,20 @@ use nalgebra::{Matrix3, Vector3};
 #[inline]
 pub fn solve_spd3(a: &Matrix3<f64>, b: &Vector3<f64>) -> Option<Vector3<f64>> {
     let l00 = a[(0, 0)];
-    if !(l00 > 0.0) {
+    if l00.is_nan() || l00 <= 0.0 {
         return None;
     }
     let l00 = l00.sqrt();
     let l10 = a[(1, 0)] / l00;
     let l20 = a[(2, 0)] / l00;
     let d1 = a[(1, 1)] - l10 * l10;
-    if !(d1 > 0.0) {
+    if d1.is_nan() || d1 <= 0.0 {
         return None;
     }
     let l11 = d1.sqrt();
     let l21 = (a[(2, 1)] - l20 * l10) / l11;
     let d2 = a[(2, 2)] - l20 * l20 - l21 * l21;
-    if !(d2 > 0.0) {
+    if d2.is_nan() || d2 <= 0.0 {
         return None;
     }
     let l22 = d2.sqrt();
