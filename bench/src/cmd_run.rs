@@ -204,7 +204,13 @@ fn merge(
     interrupted: bool,
 ) -> Value {
     let wall_s = launch_wall_s;
-    let sim_s = at(ctl, &["sim_time_s"]).as_f64().unwrap_or(args.duration);
+    // Simulated time the controller saw: a number, or `[first, last]` of the
+    // states it used.
+    let sim = at(ctl, &["sim_time_s"]);
+    let sim_s = match sim.as_array().map(|a| a.as_slice()) {
+        Some([a, b]) => b.as_f64().unwrap_or(0.0) - a.as_f64().unwrap_or(0.0),
+        _ => sim.as_f64().unwrap_or(args.duration),
+    };
     // The controller's own loop time when it reports one (start-up excluded).
     let wall_s = at(ctl, &["wall_s"]).as_f64().unwrap_or(wall_s);
     let mut latency = Map::new();
@@ -560,6 +566,7 @@ mod tests {
     fn merge_keeps_the_required_keys() {
         let ctl = json!({
             "cycles": 100, "overruns": 1, "hold_cycles": 3,
+            "sim_time_s": [0.5, 3.5], "wall_s": 1.5,
             "tracking": {"rms_after_settle": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "max_after_settle": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "settle_s": 10.0},
             "latency_ns": {"wake": {"p50": 1, "p90": 2, "p99": 3, "p999": 4, "p9999": 5, "max": 6}},
         });
@@ -572,9 +579,11 @@ mod tests {
             out: "x".into(),
             robot: "robot0".into(),
         };
-        let s = merge(&ctl, &plant, &args, "paper", 1.5, false);
+        let s = merge(&ctl, &plant, &args, "paper", 1.9, false);
         assert_eq!(s["cycles"], 100);
         assert_eq!(s["speed_x_realtime"], 2.0);
+        assert_eq!(s["sim_time_s"], 3.0);
+        assert_eq!(s["launch_wall_s"], 1.9);
         assert_eq!(s["latency_ns"]["wake"]["p999"], 4);
         assert_eq!(s["latency_ns"]["round_trip"]["p50"], 7);
         assert!(s["latency_ns"]["compute"]["p50"].is_null());
