@@ -185,8 +185,8 @@ fn pong(args: &Args) -> Result<(), String> {
     cmd.mode = MODE_RUN;
     let mut failed_sends = 0u64;
     while !rt::stop_requested() {
-        // Wake on the state event (ppoll), then take the newest state.
-        let woke = rx.wait(WAIT_SLICE);
+        // As omm-controller in lockstep: take the newest state if there is
+        // one, otherwise wait for the state event (ppoll), then look again.
         if let Some(s) = rx.newest() {
             cmd.seq += 1;
             cmd.state_seq = s.seq;
@@ -195,7 +195,9 @@ fn pong(args: &Args) -> Result<(), String> {
             if tx.send(&cmd).is_err() {
                 failed_sends += 1;
             }
-        } else if !woke {
+            continue;
+        }
+        if !rx.wait(WAIT_SLICE) {
             // SAFETY: getppid has no preconditions.
             if unsafe { libc::getppid() } != parent {
                 break; // the ping process is gone
