@@ -153,6 +153,21 @@ fn read_hgrm(path: &Path) -> Result<Hist, String> {
     hist::parse_hgrm(&text).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// One of `omm-controller`'s histograms: from its interval log
+/// (`latency.hlog`, lossless) when that agrees in count with the `.hgrm`,
+/// else rebuilt from `<metric>.hgrm`.
+fn read_controller(cdir: &Path, metric: &str) -> Result<Hist, String> {
+    let from_hgrm = read_hgrm(&cdir.join(format!("{metric}.hgrm")))?;
+    if let Ok(bytes) = std::fs::read(cdir.join("latency.hlog")) {
+        if let Ok((h, _)) = hist::parse_hlog(&bytes, metric) {
+            if h.len() == from_hgrm.len() {
+                return Ok(h);
+            }
+        }
+    }
+    Ok(from_hgrm)
+}
+
 fn sleep_checked(d: Duration, procs: &mut [&mut Proc]) -> Result<(), String> {
     let t0 = Instant::now();
     while t0.elapsed() < d {
@@ -364,10 +379,10 @@ impl Plan {
                 finish(&mut c, self.wd() + SLACK)?;
                 stopped_ok(&mut p)?;
                 let cdir = dir.join("controller");
-                let wake = read_hgrm(&cdir.join("wake.hgrm"))?;
+                let wake = read_controller(&cdir, "wake")?;
                 let mut out = vec![(if load { "wake_omm_load" } else { "wake_omm" }, wake)];
                 if !load {
-                    out.push(("cycle_omm", read_hgrm(&cdir.join("compute.hgrm"))?));
+                    out.push(("cycle_omm", read_controller(&cdir, "compute")?));
                 }
                 Ok(out)
             }

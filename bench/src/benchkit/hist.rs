@@ -10,6 +10,9 @@
 //!   90 %, …) are exact; between ticks the rebuilt value is an upper bound
 //!   no further than the next tick (for p99 the 99.06 % tick, for p99.9 the
 //!   99.902 % tick).
+//! * [`parse_hlog`] adds up the histograms of one tag of an HdrHistogram
+//!   interval log (`.hlog`, as `omm-controller` writes): lossless, so it
+//!   is preferred where a tool writes one.
 //! * [`parse_cyclictest`] reads cyclictest's `-h` histogram (1 µs bins
 //!   `[i, i+1)` µs, recorded at their middle); samples beyond the
 //!   histogram (its overflows) are recorded at cyclictest's maximum.
@@ -84,6 +87,41 @@ pub fn parse_hgrm(text: &str) -> Result<Hist, String> {
         return Err("no percentile lines".into());
     }
     Ok(h)
+}
+
+/// The sum of the interval histograms tagged `tag` in an interval log,
+/// with the number of intervals.
+pub fn parse_hlog(bytes: &[u8], tag: &str) -> Result<(Hist, usize), String> {
+    use base64::Engine as _;
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    let mut h = new_hist();
+    let mut de = Deserializer::new();
+    let mut n = 0usize;
+    for entry in IntervalLogIterator::new(bytes) {
+        let entry = entry.map_err(|e| format!("interval log: {e:?}"))?;
+        let LogEntry::Interval(ilh) = entry else {
+            continue;
+        };
+        if ilh.tag().map(|t| t.as_str()) != Some(tag) {
+            continue;
+        }
+        let raw = base64::engine::general_purpose::STANDARD
+            .decode(ilh.encoded_histogram())
+            .map_err(|e| format!("interval log, tag {tag}: base64: {e}"))?;
+        let x: Histogram<u64> = de
+            .deserialize(&mut raw.as_slice())
+            .map_err(|e| format!("interval log, tag {tag}: {e:?}"))?;
+        for v in x.iter_recorded() {
+            h.record_n(
+                v.value_iterated_to().clamp(LOWEST_NS, HIGHEST_NS),
+                v.count_at_value(),
+            )
+            .map_err(|e| format!("interval log, tag {tag}: {e:?}"))?;
+        }
+        n += 1;
+    }
+    Ok((h, n))
 }
 
 /// cyclictest's result for one thread.
@@ -196,6 +234,37 @@ mod tests {
         assert!(parse_hgrm(&omm_shared::latency::hgrm_text(&new_hist()))
             .unwrap()
             .is_empty());
+    }
+
+    #[test]
+    fn interval_log_is_summed_per_tag() {
+        use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
+        use hdrhistogram::serialization::V2DeflateSerializer;
+        let mut out = Vec::new();
+        let mut ser = V2DeflateSerializer::new();
+        {
+            let mut log = IntervalLogWriterBuilder::new()
+                .add_comment("[test]")
+                .begin_log_with(&mut out, &mut ser)
+                .unwrap();
+            for i in 0..3u64 {
+                let mut a = new_hist();
+                a.record_n(10_000 + i, 5).unwrap();
+                let mut b = new_hist();
+                b.record(99_000_000).unwrap();
+                let at = std::time::Duration::from_secs(i);
+                let len = std::time::Duration::from_secs(1);
+                log.write_histogram(&a, at, len, Tag::new("wake")).unwrap();
+                log.write_histogram(&b, at, len, Tag::new("compute"))
+                    .unwrap();
+            }
+        }
+        let (h, n) = parse_hlog(&out, "wake").unwrap();
+        assert_eq!((n, h.len()), (3, 15));
+        assert!(h.equivalent(h.max(), 10_002));
+        let (c, n) = parse_hlog(&out, "compute").unwrap();
+        assert_eq!((n, c.len()), (3, 3));
+        assert_eq!(parse_hlog(&out, "nope").unwrap().1, 0);
     }
 
     #[test]

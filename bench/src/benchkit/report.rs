@@ -295,7 +295,9 @@ the same steps: `cargo bench -p omm-bench --bench step`.\n\
 * **Under load**: the wake-up windows are repeated with \
 `stress-ng --cpu 1 --cpu-method matrixprod` pinned to the other core, for omm and \
 cyclictest alike.\n\
-* Values rebuilt from a tool's `.hgrm` are exact at its percentile ticks and an \
+* Sources: `omm-controller`'s wake-up and cycle histograms are read losslessly from \
+its interval log (`latency.hlog`); the round trips of `omm-plant` and `omm-pingpong` \
+alike are rebuilt from their `.hgrm` files, exact at the file's percentile ticks and an \
 upper bound (within the next tick) between them.\n";
 
 #[cfg(test)]
