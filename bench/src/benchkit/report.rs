@@ -162,6 +162,37 @@ pub fn percentile_table(rows: &[Row]) -> String {
     s
 }
 
+/// Wake-up latency idle against under load, for omm and cyclictest
+/// (empty when the load windows did not run).
+pub fn load_table(rows: &[Row]) -> String {
+    let get = |k: &str| rows.iter().find(|r| r.key == k).map(|r| r.p);
+    let mut s = String::new();
+    for (who, idle, load) in [
+        ("omm-controller", "wake_omm", "wake_omm_load"),
+        ("cyclictest", "wake_cyclictest", "wake_cyclictest_load"),
+    ] {
+        let (Some(i), Some(l)) = (get(idle), get(load)) else {
+            continue;
+        };
+        if s.is_empty() {
+            s.push_str("| wake-up latency | p50 idle → load [µs] | p99 idle → load [µs] | p99.9 idle → load [µs] | max idle → load [µs] |\n|---|---:|---:|---:|---:|\n");
+        }
+        let _ = writeln!(
+            s,
+            "| {who} | {} → {} | {} → {} | {} → {} | {} → {} |",
+            us(i.p50),
+            us(l.p50),
+            us(i.p99),
+            us(l.p99),
+            us(i.p999),
+            us(l.p999),
+            us(i.max),
+            us(l.max)
+        );
+    }
+    s
+}
+
 /// The node-count scaling table.
 pub fn scaling_table(scaling: &[Scaling], ctc: Option<&Percentiles>) -> String {
     let mut s = String::from(
@@ -240,6 +271,11 @@ pub fn markdown(r: &Report, plot_dir: Option<&str>) -> String {
     );
     let _ = writeln!(s, "## Every quantity\n");
     s.push_str(&percentile_table(&r.rows));
+    let load = load_table(&r.rows);
+    if !load.is_empty() {
+        let _ = writeln!(s, "\n## Under load (stress-ng on the other core)\n");
+        s.push_str(&load);
+    }
     let _ = writeln!(s, "\n## Node-count scaling (AHC step, in process)\n");
     s.push_str(&scaling_table(&r.scaling, r.ctc.as_ref()));
     if !r.notes.is_empty() {
