@@ -461,11 +461,10 @@ class Bridge:
         end_sim = int(self.args.duration * 1e9) if self.args.duration else None
         self.publish(0, True)
         while not self.stop:
+            if end_sim is not None and self.state.sim_time_ns >= end_sim:
+                return  # the last state (sim time = duration) is published
             cmd = self.wait_answer(self.state.seq)
             if cmd is None:
-                return
-            if end_sim is not None and self.state.sim_time_ns >= end_sim:
-                self.c["cycles"] += 1
                 return
             self.step(*self.decide(cmd, judge(cmd, 0, False)))
 
