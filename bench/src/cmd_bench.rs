@@ -1031,6 +1031,7 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
             color,
             dashed,
             markers: false,
+            labels_below: false,
         })
     };
     let other = plan.other_cpu.map_or("-".into(), |c| c.to_string());
@@ -1119,6 +1120,7 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
             color: plots::OMM,
             dashed: false,
             markers: true,
+            labels_below: true,
         });
         sc.push(Curve {
             label: "AHC p99".into(),
@@ -1126,17 +1128,19 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
             color: plots::OMM_LOAD,
             dashed: true,
             markers: true,
+            labels_below: false,
         });
     }
     if let Some(c) = &report.ctc {
         let (lo, hi) = (NODES[0] as f64, NODES[NODES.len() - 1] as f64);
         let v = c.p50 as f64 / 1000.0;
         sc.push(Curve {
-            label: "CTC p50 (no network)".into(),
+            label: format!("CTC p50 (no network): {}", plots::duration_label(v)),
             points: vec![(lo, v), (hi, v)],
             color: plots::REFERENCE,
             dashed: true,
             markers: false,
+            labels_below: false,
         });
     }
     plots::scaling_plot(

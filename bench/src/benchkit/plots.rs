@@ -21,8 +21,11 @@ pub struct Curve {
     pub color: RGBColor,
     /// Dashed (e.g. the baseline, or under load).
     pub dashed: bool,
-    /// Draw a marker at each point.
+    /// Draw a marker and its value at each point (the value below the
+    /// point when `labels_below`, else above).
     pub markers: bool,
+    /// See `markers`.
+    pub labels_below: bool,
 }
 
 /// omm blue, baseline red, omm under load light blue, baseline under load orange, grey.
@@ -170,6 +173,18 @@ macro_rules! draw_curves {
                 $chart
                     .draw_series(pts.iter().map(|p| Circle::new(*p, 5, color.filled())))
                     .map_err(|e| $err(&e))?;
+                // The value beside each marker.
+                let below = c.labels_below;
+                $chart
+                    .draw_series(pts.iter().map(|p| {
+                        EmptyElement::at(*p)
+                            + Text::new(
+                                duration_label(p.1),
+                                (10, if below { 6 } else { -22 }),
+                                ("sans-serif", 16).into_font().color(&color),
+                            )
+                    }))
+                    .map_err(|e| $err(&e))?;
             }
         }
     }};
@@ -251,7 +266,7 @@ pub fn scaling_plot(
         .x_label_area_size(60)
         .y_label_area_size(95)
         .build_cartesian_2d(
-            (lo / 1.3..hi * 1.3)
+            (lo / 1.3..hi * 1.6)
                 .log_scale()
                 .with_key_points(nodes.iter().map(|&n| n as f64).collect()),
             (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
