@@ -247,6 +247,7 @@ fn merge(
             "safe_state_cycles": at(plant, &["safe_state_cycles"]),
             "stale_commands": at(plant, &["stale_commands"]),
             "commands_received": at(plant, &["commands_received"]),
+            "states_answered": at(plant, &["states_answered"]),
             "unmatched_commands": at(plant, &["unmatched_commands"]),
             "lockstep_timeouts": at(plant, &["lockstep_timeouts"]),
             "sim_time_s": at(plant, &["sim_time_s"]),

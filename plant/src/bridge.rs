@@ -290,6 +290,8 @@ pub enum BridgeError {
     Config(String),
     /// iceoryx2 set-up failed (names the service).
     Ipc(IpcError),
+    /// Another plant or bridge already publishes this robot's state.
+    PlantRunning(String),
 }
 
 impl fmt::Display for BridgeError {
@@ -297,6 +299,10 @@ impl fmt::Display for BridgeError {
         match self {
             Self::Config(m) => f.write_str(m),
             Self::Ipc(e) => write!(f, "{e}"),
+            Self::PlantRunning(robot) => write!(
+                f,
+                "another plant or bridge owns robot {robot} (omm/{robot}/state already has a publisher)"
+            ),
         }
     }
 }
@@ -428,9 +434,13 @@ pub struct BridgeStats {
     pub non_finite_commands: u64,
     /// Commands taken from the command service.
     pub commands_received: u64,
+    /// Published states that got a command (the first command naming each;
+    /// lockstep without timeouts: equals `cycles`).
+    pub states_answered: u64,
     /// Commands whose `state_seq` was never published (must stay 0).
     pub unmatched_commands: u64,
-    /// Lockstep: commands for older states, discarded.
+    /// Lockstep: commands for older states, discarded (e.g. the controller's
+    /// final `Hold`, which names the last state it saw, already answered).
     pub discarded_commands: u64,
     /// Lockstep: states not answered within the timeout (stepped in safe state).
     pub lockstep_timeouts: u64,
@@ -546,6 +556,9 @@ impl<B: Backend> Bridge<B> {
     /// `omm/<robot>/state` (publisher) and `omm/<robot>/command`
     /// (subscriber; the service is opened with `max_publishers = 1`, so a
     /// second controller cannot join) and preallocates everything.
+    /// [`BridgeError::PlantRunning`] when another process already publishes
+    /// the robot's state (a crashed one does not count: dead nodes are
+    /// cleaned first).
     ///
     /// Not real-time safe.
     pub fn new(cfg: BridgeConfig, backend: B) -> Result<Self, BridgeError> {
@@ -558,9 +571,19 @@ impl<B: Backend> Bridge<B> {
             Channel::<PlantState>::open(&node, &state_service(&cfg.robot), qos::MAX_PUBLISHERS)?;
         let cmd_name = command_service(&cfg.robot);
         let cmd_ch = Channel::<Command>::open(&node, &cmd_name, qos::COMMAND_MAX_PUBLISHERS)?;
-        let state_tx = state_ch.sender()?;
-        let cmd_rx = cmd_ch.receiver()?;
         let presence = Presence::open(&node, &cfg.robot)?;
+        // One plant per robot, like one controller per robot: two plants on
+        // one state service would interleave two robots' states. (Checked
+        // again after our publisher exists, for two plants starting at once.)
+        let others = || presence.state.dynamic_config().number_of_publishers();
+        if others() > 0 {
+            return Err(BridgeError::PlantRunning(cfg.robot.clone()));
+        }
+        let state_tx = state_ch.sender()?;
+        if others() > 1 {
+            return Err(BridgeError::PlantRunning(cfg.robot.clone()));
+        }
+        let cmd_rx = cmd_ch.receiver()?;
         Ok(Self {
             cfg,
             backend,
@@ -638,7 +661,10 @@ impl<B: Backend> Bridge<B> {
         self.stats.commands_received += 1;
         let link = self.ring.link(cmd.state_seq, now_ns);
         match link {
-            Link::First(rtt) => self.round_trip.record(rtt),
+            Link::First(rtt) => {
+                self.stats.states_answered += 1;
+                self.round_trip.record(rtt);
+            }
             Link::Unmatched => self.stats.unmatched_commands += 1,
             Link::Repeat | Link::Old => {}
         }
@@ -829,6 +855,7 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         "hold_commands": s.hold_commands,
         "non_finite_commands": s.non_finite_commands,
         "commands_received": s.commands_received,
+        "states_answered": s.states_answered,
         "unmatched_commands": s.unmatched_commands,
         "discarded_commands": s.discarded_commands,
         "lockstep_timeouts": s.lockstep_timeouts,

@@ -115,8 +115,18 @@ fn lockstep_processes_ahc_beats_ctc_and_every_state_gets_its_command() {
         assert_eq!(u64_of(p, "unmatched_commands"), 0, "{kind}: {p}");
         assert_eq!(u64_of(p, "lockstep_timeouts"), 0, "{kind}: {p}");
         assert_eq!(
-            u64_of(p, "commands_received"),
+            u64_of(p, "states_answered"),
             u64_of(p, "cycles"),
+            "{kind}: {p}"
+        );
+        // Every command received answered its state, except possibly the
+        // controller's final Hold, which names the last state it saw (already
+        // answered) and reaches the plant while it waits for the next one.
+        let extra = u64_of(p, "discarded_commands");
+        assert!(extra <= 1, "{kind}: {p}");
+        assert_eq!(
+            u64_of(p, "commands_received"),
+            u64_of(p, "cycles") + extra,
             "{kind}: {p}"
         );
         assert!(u64_of(p, "cycles") >= 20_000, "{kind}: {p}");
@@ -205,7 +215,8 @@ fn killing_the_plant_makes_the_controller_hold_and_a_restarted_plant_resumes_run
 }
 
 #[test]
-fn killing_the_controller_puts_the_plant_in_safe_state_until_a_new_controller_starts() {
+fn killing_the_controller_puts_the_plant_in_safe_state_until_a_new_controller_starts_and_a_second_plant_is_refused(
+) {
     let iso = Isolation::new("kc");
     let out = temp_dir("kill-controller");
     ipc::init_logging();
@@ -227,6 +238,14 @@ fn killing_the_controller_puts_the_plant_in_safe_state_until_a_new_controller_st
     let mut p = plant(&iso, "realtime", &out, &[]);
     let first = newest_safe(true).expect("the plant publishes, in safe state without a controller");
     assert_eq!(first.applied_command_seq, 0);
+    // One plant per robot.
+    let mut dup = plant(&iso, "realtime", &out, &[]);
+    let ds = dup.wait(SOON);
+    assert!(
+        !ds.success() && dup.output().contains("another plant"),
+        "a second plant for the robot must be refused: {ds:?}\n{}",
+        dup.output()
+    );
     let mut c1 = controller(&iso, "realtime", "ahc", &out, &[]);
     let running = newest_safe(false);
     assert!(
