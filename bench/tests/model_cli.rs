@@ -348,8 +348,18 @@ fn unknown_option_is_one_line() {
 }
 
 #[test]
-fn run_stub_says_it_is_not_built_and_fails() {
-    let out = omm(&["run"]);
-    assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("not built yet"));
+fn run_rejects_bad_arguments_in_one_line_before_starting_anything() {
+    // `omm run` itself is exercised end to end in tests/tests/e2e.rs; here
+    // only its argument checks, which fail before any process is started.
+    for (args, needle) in [
+        (&["run", "--mode", "bogus"][..], "--mode"),
+        (&["run", "--controller", "pid"][..], "--controller"),
+        (&["run", "--duration", "-1"][..], "--duration"),
+    ] {
+        let out = omm(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "omm {args:?} should fail");
+        assert_eq!(err.trim_end().lines().count(), 1, "{err:?}");
+        assert!(err.contains(needle), "{err:?} should name {needle}");
+    }
 }
