@@ -5,7 +5,7 @@
 //! Sequence: start the plant (it runs until signalled; `--duration` of
 //! `duration + 5 s` is only a safety net), wait until it reports its
 //! services, start the controller with `--duration`, wait for it, then
-//! SIGTERM the plant (SIGKILL after 5 s). Ctrl-C (SIGINT) or SIGTERM to
+//! SIGTERM the plant (SIGKILL after 5 s). CPUs: see [`cpu_placement`]. Ctrl-C (SIGINT) or SIGTERM to
 //! `omm run` SIGTERMs both children and still writes the summary.
 //!
 //! Outputs in `DIR`: the children's own files (`controller/summary.json`,
@@ -363,6 +363,18 @@ fn print_summary(s: &Value, dir: &Path) {
     println!("wrote {}", dir.join("summary.json").display());
 }
 
+/// `(plant cpu, controller cpu)` on a machine with `cpus` CPUs. The
+/// controller takes the last CPU. Realtime: the plant takes the first, so
+/// the two 1 kHz loops never compete. Lockstep: the plant shares the
+/// controller's CPU — the two processes alternate and never run at once, and
+/// a wake-up on the same CPU avoids the cross-CPU wake-up (an IPI, slow in a
+/// VM): measured here 96× real time on one CPU against 16× on two.
+fn cpu_placement(cpus: usize, lockstep: bool) -> (usize, usize) {
+    let ctl = cpus.max(1) - 1;
+    let plant = if lockstep { ctl } else { 0 };
+    (plant, ctl)
+}
+
 /// Launches both processes, waits, stops them and writes the summary.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let kind = ControllerKind::parse(&args.controller).ok_or_else(|| {
@@ -415,12 +427,16 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         v.extend_from_slice(extra);
         v
     };
-    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut plant_args = common(&["--duration".into(), format!("{}", d + 5.0)]);
-    if cpus >= 2 {
-        // The controller takes the last core by default; the plant the first.
-        plant_args.extend(["--cpu".into(), "0".into()]);
-    }
+    let (plant_cpu, ctl_cpu) = cpu_placement(
+        std::thread::available_parallelism().map_or(1, |n| n.get()),
+        args.mode == "lockstep",
+    );
+    let plant_args = common(&[
+        "--duration".into(),
+        format!("{}", d + 5.0),
+        "--cpu".into(),
+        plant_cpu.to_string(),
+    ]);
     let mut plant = Proc::spawn("omm-plant", &plant_exe, &plant_args, dir.join("plant.log"))?;
 
     // Wait until the plant has opened its services (or died).
@@ -452,6 +468,8 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         kind.name().into(),
         "--duration".into(),
         format!("{d}"),
+        "--cpu".into(),
+        ctl_cpu.to_string(),
     ]);
     let started = Instant::now();
     let mut ctl = Proc::spawn(
@@ -562,6 +580,14 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lockstep_shares_a_cpu_realtime_does_not() {
+        assert_eq!(cpu_placement(2, false), (0, 1));
+        assert_eq!(cpu_placement(2, true), (1, 1));
+        assert_eq!(cpu_placement(8, false), (0, 7));
+        assert_eq!(cpu_placement(1, false), (0, 0));
+    }
 
     #[test]
     fn merge_keeps_the_required_keys() {
