@@ -462,3 +462,40 @@ fn python_wheel_kinematics_match_rust() {
         }
     }
 }
+
+/// The C bridge skeleton (`examples/c-bridge/bridge.c`) compiles against
+/// `shared/include/omm_abi.h` with its iceoryx2 part stubbed out
+/// (`-DOMM_BRIDGE_NO_IOX2`): the iceoryx2 C binding is not installable here
+/// (examples/c-bridge/README.md), but the omm side cannot rot. Needs `cc`
+/// (as the ABI drift test does); fails, never skips, without it.
+#[test]
+fn c_bridge_skeleton_compiles_against_omm_abi_h() {
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let obj = temp_dir("c-bridge").join("bridge.o");
+    let o = Process::new(&cc)
+        .args([
+            "-std=c11",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-DOMM_BRIDGE_NO_IOX2",
+            "-I",
+        ])
+        .arg(repo_root().join("shared").join("include"))
+        .arg("-c")
+        .arg(
+            repo_root()
+                .join("examples")
+                .join("c-bridge")
+                .join("bridge.c"),
+        )
+        .arg("-o")
+        .arg(&obj)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run '{cc}' (install gcc; CI installs it): {e}"));
+    assert!(
+        o.status.success(),
+        "examples/c-bridge/bridge.c does not compile against omm_abi.h:\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
