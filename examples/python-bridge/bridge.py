@@ -166,6 +166,14 @@ class IpcError(Exception):
     pass
 
 
+class PlantRunning(Exception):
+    """Another plant or bridge already serves this robot (exit status 3)."""
+
+
+#: Node-name prefixes of processes that publish a robot's state.
+PLANT_NODE_PREFIXES = ("omm-plant-", "omm-pybridge-", "omm-c-bridge-")
+
+
 def iox_config():
     cfg = iox.config.default()  # never reads a config file
     prefix = os.environ.get(PREFIX_ENV)
@@ -268,6 +276,7 @@ class Bridge:
         self.cmd_ps, self.cmd_ev = open_channel(
             self.node, command_service(args.robot), Command, QOS_COMMAND_MAX_PUBLISHERS
         )
+        self.refuse_second_plant()
         self.publisher = self.state_ps.publisher_builder().create()
         self.notifier = self.state_ev.notifier_builder().create()
         self.subscriber = self.cmd_ps.subscriber_builder().create()
@@ -305,6 +314,32 @@ class Bridge:
         )
 
     # -- IPC ----------------------------------------------------------------
+
+    def refuse_second_plant(self) -> None:
+        """One plant per robot, as omm-plant enforces: two publishers on one
+        state service would interleave two robots' states. The Python
+        binding exposes no publisher count (omm-plant checks
+        ``number_of_publishers``), so this looks for a live plant or bridge
+        node attached to the state service by its name (``omm-plant-*``, the
+        Rust runtime and every Rust backend; ``omm-pybridge-*``;
+        ``omm-c-bridge-*``). Dead nodes were cleaned before."""
+        mine = f"omm-pybridge-{self.args.robot}"
+        me = self.node.id.value
+        for state in self.state_ps.nodes:
+            view = getattr(state, "_0", None)
+            if type(state).__name__ != "Alive" or view is None:
+                continue
+            try:
+                if view.id.value == me:
+                    continue
+                name = view.details.name.as_str()
+            except Exception:
+                continue
+            if name == mine or name.startswith(PLANT_NODE_PREFIXES):
+                raise PlantRunning(
+                    f"another plant or bridge owns robot {self.args.robot} "
+                    f"(node '{name}' is attached to {state_service(self.args.robot)})"
+                )
 
     def publish(self, applied: int, safe: bool) -> None:
         """Reads the backend and publishes the next state (seq + 1)."""
@@ -632,7 +667,10 @@ def main(argv=None) -> int:
     backend = load_backend(args.backend)
     try:
         bridge = Bridge(args, backend)
-    except (IpcError, Exception) as e:
+    except PlantRunning as e:
+        print(f"omm-pybridge: {e}", file=sys.stderr)
+        return 3
+    except Exception as e:  # IpcError and iceoryx2's own exceptions
         print(f"omm-pybridge: {e}", file=sys.stderr)
         return 1
 

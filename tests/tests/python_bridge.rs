@@ -214,11 +214,12 @@ fn check_seen(seen: &[u64], rep: &Value, label: &str) {
     );
 }
 
-/// Realtime: the controller runs against the Python bridge; the bridge
-/// stops ⇒ the controller holds; it returns ⇒ Run resumes; a second
+/// Realtime: the controller runs against the Python bridge; a second
 /// controller is refused (the bridge created the command service with
-/// max_publishers = 1); the controller is killed ⇒ the bridge goes to the
-/// safe state after `valid_until_ns`; a new controller takes over.
+/// max_publishers = 1), and so are a second bridge and an omm-plant for the
+/// same robot; the bridge stops ⇒ the controller holds; it returns ⇒ Run
+/// resumes; the controller is killed ⇒ the bridge goes to the safe state
+/// after `valid_until_ns`; a new controller takes over.
 #[test]
 fn python_bridge_exchange_hold_and_resume_with_the_controller() {
     python(); // fail early, with the venv script's message
@@ -272,6 +273,42 @@ fn python_bridge_exchange_hold_and_resume_with_the_controller() {
         c_dup.output().contains("another controller"),
         "{}",
         c_dup.output()
+    );
+
+    // A second plant for the same robot is refused too: another Python
+    // bridge (it finds the first one's node), and omm-plant (it counts the
+    // Python bridge's publisher).
+    let mut b_dup = bridge(
+        &iso,
+        "realtime",
+        &dir.join("dup.json"),
+        &dir.join("bridge-dup.log"),
+        &[],
+    );
+    let st = b_dup.wait(SOON);
+    assert_eq!(
+        st.code(),
+        Some(3),
+        "a second bridge must be refused (exit 3); output:\n{}",
+        b_dup.output()
+    );
+    assert!(
+        b_dup
+            .output()
+            .contains("another plant or bridge owns robot"),
+        "{}",
+        b_dup.output()
+    );
+    let mut p_dup = iso.command("omm-plant");
+    p_dup
+        .args(["--robot", &iso.robot, "--priority", "0", "--out"])
+        .arg(dir.join("plant-dup"));
+    let mut p_dup = Spawned::start("omm-plant", p_dup, dir.join("plant-dup.log"));
+    let st = p_dup.wait(SOON);
+    assert!(
+        !st.success() && p_dup.output().contains("another plant or bridge"),
+        "omm-plant must refuse a robot the Python bridge serves ({st}):\n{}",
+        p_dup.output()
     );
 
     // 3. The bridge stops (SIGTERM: clean exit, report written).
