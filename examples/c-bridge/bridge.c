@@ -301,6 +301,13 @@ static int ipc_open(const char *robot) {
                      OMM_ALIGNOF(omm_Command), OMM_QOS_COMMAND_MAX_PUBLISHERS, &ipc.cmd_name,
                      &ipc.cmd_ps, &ipc.cmd_ev) != 0)
         return -1;
+    /* One plant per robot, as omm-plant: another publisher on the state
+     * service would interleave two robots' states (dead nodes were cleaned). */
+    if (iox2_port_factory_pub_sub_dynamic_config_number_of_publishers(&ipc.state_ps) > 0) {
+        fprintf(stderr, "omm-c-bridge: another plant or bridge owns robot %s (%s has a publisher)\n",
+                robot, state_name);
+        return -1;
+    }
     if (iox2_port_factory_publisher_builder_create(
             iox2_port_factory_pub_sub_publisher_builder(&ipc.state_ps, NULL), NULL, &ipc.pub) !=
             IOX2_OK ||
