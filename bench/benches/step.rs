@@ -74,7 +74,9 @@ fn model(c: &mut Criterion) {
     g.finish();
     let s = Scenario::paper();
     let mut plant = SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap();
-    c.bench_function("plant_step_1ms", |b| b.iter(|| plant.step(black_box(&Actuation::SAFE))));
+    c.bench_function("plant_step_1ms", |b| {
+        b.iter(|| plant.step(black_box(&Actuation::SAFE)))
+    });
 }
 
 criterion_group!(benches, controller_step, rbf_scaling, model);
