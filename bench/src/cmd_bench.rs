@@ -356,6 +356,19 @@ impl Plan {
         dir: &Path,
         robot: &str,
     ) -> Result<Vec<(&'static str, Hist)>, String> {
+        let out = self.run_window_inner(w, dir, robot);
+        // The controller's trajectory log is not used here (and is ~13 MB
+        // per lockstep window): keep only histograms, summaries and logs.
+        let _ = std::fs::remove_file(dir.join("controller").join("trajectory.csv"));
+        out
+    }
+
+    fn run_window_inner(
+        &self,
+        w: Win,
+        dir: &Path,
+        robot: &str,
+    ) -> Result<Vec<(&'static str, Hist)>, String> {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         match w {
             Win::OmmWake { load } => {
@@ -1164,6 +1177,10 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
     println!();
     println!("{}", report::ratio_table(&report.ratios));
     println!("{}", report::percentile_table(&report.rows));
+    let load = report::load_table(&report.rows);
+    if !load.is_empty() {
+        println!("{load}");
+    }
     println!(
         "{}",
         report::scaling_table(&report.scaling, report.ctc.as_ref())
