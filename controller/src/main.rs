@@ -284,7 +284,13 @@ fn loop_thread(
         status: status_tx,
     };
 
-    let max_periods = cfg.duration_periods();
+    // In lockstep a run of N periods has N + 1 states (t = 0 … N·period) and
+    // a plant given the same --duration waits for the answer to the last one,
+    // so the controller answers N + 1 states before it stops.
+    let max_periods = match cfg.mode {
+        Mode::Lockstep => cfg.duration_periods().map(|n| n + 1),
+        Mode::Realtime => cfg.duration_periods(),
+    };
     let log_rows = match max_periods {
         Some(n) => (n / u64::from(cfg.log.every) + 2) as usize,
         None => cfg.log.ring_rows,

@@ -179,10 +179,11 @@ fn lockstep_loop_with_ipc_makes_no_heap_allocation_after_warm_up() {
     let iso = Isolation::new("noalloc");
     let out = temp_dir("ctl-noalloc");
     let mut plant = FakePlant::new(&iso);
-    // 22 000 states: 1000 warm-up cycles, then ≥ 20 000 armed ones.
+    // 22 s in lockstep = 22 001 states (t = 0 … 22 s): 1000 warm-up cycles,
+    // then ≥ 20 000 armed ones.
     let mut ctl = controller(&iso, "lockstep", &out, &["--duration", "22"]);
     let mut runs = 0u64;
-    for k in 1..=22_000u64 {
+    for k in 1..=22_001u64 {
         let c = plant.step();
         assert_eq!(c.state_seq, k, "lockstep: the command answers state k");
         assert!(c.is_finite());
@@ -201,7 +202,7 @@ fn lockstep_loop_with_ipc_makes_no_heap_allocation_after_warm_up() {
     let armed = s["armed_cycles"].as_u64().unwrap();
     assert!(armed >= 20_000, "armed cycles {armed}");
     assert_eq!(s["stop"], "duration");
-    assert_eq!(s["states_received"], 22_000);
+    assert_eq!(s["states_received"], 22_001);
     assert_eq!(s["faults"], 0);
 }
 

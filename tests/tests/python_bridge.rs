@@ -432,14 +432,15 @@ fn python_bridge_lockstep_answers_every_state() {
     let rep = read_json(&rep_path);
     check_report(&rep, "lockstep bridge");
     // 3 s at 1 kHz: states 1..=3001 (the last one, at t = 3 s, is not
-    // stepped), each of the first 3000 answered by its own command.
+    // stepped), each of the first 3000 answered by its own command; the
+    // controller answers all 3001 (it stops after the state at t = 3 s).
     assert_eq!(u(&rep, "cycles"), 3000, "{rep}");
     assert_eq!(u(&rep, "answered_states"), 3000, "{rep}");
     assert_eq!(u(&rep, "last_seq"), 3001, "{rep}");
     assert_eq!(u(&rep, "discarded_commands"), 0, "{rep}");
     assert_eq!(u(&rep, "overruns"), 0, "{rep}");
     let cs = read_json(&out.join("controller").join("summary.json"));
-    assert_eq!(u(&cs, "cycles"), 3000, "{cs}");
+    assert_eq!(u(&cs, "cycles"), 3001, "{cs}");
     assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
     assert_eq!(u(&cs, "faults"), 0, "{cs}");
     assert!(u(&cs, "run_cycles") > 2900, "{cs}");
