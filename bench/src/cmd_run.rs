@@ -316,7 +316,12 @@ fn print_summary(s: &Value, dir: &Path) {
         num(at(p, &["lockstep_timeouts"])),
     );
     let t = at(s, &["tracking"]);
-    if let (Some(rms), Some(max)) = (
+    if at(t, &["samples"]).as_u64() == Some(0) {
+        println!(
+            "tracking error: no Run cycle at t ≥ {} s (settle_s); run longer than that for tracking statistics",
+            num(at(t, &["settle_s"]))
+        );
+    } else if let (Some(rms), Some(max)) = (
         at(t, &["rms_after_settle"]).as_array(),
         at(t, &["max_after_settle"]).as_array(),
     ) {
