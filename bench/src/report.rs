@@ -14,6 +14,7 @@ pub fn tracking_json(t: &Tracking) -> serde_json::Value {
         "rms_after_settle": t.rms_after_settle,
         "max_after_settle": t.max_after_settle,
         "settle_s": t.settle_s,
+        "samples": t.samples,
     })
 }
 
@@ -79,6 +80,15 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
 /// The summary table: RMS and max after settle for each run.
 pub fn tracking_table(runs: &[(&str, Tracking)]) -> String {
     let mut s = String::new();
+    if let Some((_, t)) = runs.iter().find(|(_, t)| t.samples == 0) {
+        writeln!(
+            s,
+            "tracking error: no sample at t ≥ {} s (settle_s); run longer than that for tracking statistics",
+            t.settle_s
+        )
+        .unwrap();
+        return s;
+    }
     if let Some((_, t)) = runs.first() {
         writeln!(
             s,
