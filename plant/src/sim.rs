@@ -191,13 +191,12 @@ impl SimPlant {
             .unwrap_or_else(Vector3::zeros);
             self.omega_s * (target - qd1)
         };
-        self.model.mass_and_bias_mut(&q, &qd, &mut self.data);
-        let m22 = arm_block(&self.data.m);
-        let m21 = coupling_block(&self.data.m);
+        let (rows, bias) = self.model.arm_rows_mut(&q, &qd, &mut self.data);
+        let m21 = rows.fixed_view::<3, 3>(0, 0);
+        let m22 = rows.fixed_view::<3, 3>(0, 3).into_owned();
         let fr = self.friction.torque(&[qd[3], qd[4], qd[5]]);
         let di = self.disturbance.torque(t);
-        let rhs = Vector3::from_fn(|i, _| u.arm_torque[i] - self.data.bias[3 + i] - fr[i] - di[i])
-            - m21 * qdd1;
+        let rhs = Vector3::from_fn(|i, _| u.arm_torque[i] - bias[i] - fr[i] - di[i]) - m21 * qdd1;
         let qdd2 = solve_spd3(&m22, &rhs).unwrap_or_else(Vector3::zeros);
         let zd = j0 * qd1;
         let mut dx = X::zeros();

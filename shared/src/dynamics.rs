@@ -290,6 +290,40 @@ impl Model {
         d.bias = out + d.g;
     }
 
+    /// The arm rows (3..6) of `M(q)` and of the bias `C q̇ + G` — all that the
+    /// simulator's arm equation needs — in the Newton–Euler form of
+    /// [`Model::mass_and_bias_mut`], at about half its cost. Returns
+    /// `([M21 M22], [C q̇ + G]arm)`.
+    ///
+    /// Real-time safe: no allocation.
+    pub fn arm_rows_mut(
+        &self,
+        q: &Vector6<f64>,
+        qd: &Vector6<f64>,
+        d: &mut ModelData,
+    ) -> (SMatrix<f64, 3, 6>, nalgebra::Vector3<f64>) {
+        self.kinematics(q, d);
+        let psid = [
+            qd[2],
+            qd[2] + qd[3],
+            qd[2] + qd[3] + qd[4],
+            qd[2] + qd[3] + qd[4] + qd[5],
+        ];
+        let mut rows = self.m_const.fixed_view::<3, 6>(3, 0).into_owned();
+        let mut bias = nalgebra::Vector3::zeros();
+        for b in 0..3 {
+            let jv = &d.jv[b];
+            let jv_arm = jv.fixed_view::<2, 3>(0, 3);
+            rows += self.m[b] * jv_arm.transpose() * jv;
+            let mut acc = Vector2::zeros();
+            for t in 0..4 {
+                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
+            }
+            bias += self.m[b] * jv_arm.transpose() * acc;
+        }
+        (rows, bias)
+    }
+
     /// Gravity vector `G(q)`: zero, all joint axes are vertical.
     #[inline]
     pub fn gravity(&self, _q: &Vector6<f64>) -> Vector6<f64> {
@@ -597,6 +631,23 @@ mod tests {
             );
             // The motion really happened (the test would be vacuous otherwise).
             assert!((q - q0).norm() > 1.0);
+        }
+    }
+
+    #[test]
+    fn arm_rows_match_the_full_model() {
+        for model in models() {
+            let q = vec6([1.0, -2.0, 0.3, 0.7, -1.1, 2.4]);
+            let qd = vec6([0.2, -0.1, 0.5, 1.5, -2.0, 0.7]);
+            let mut d = ModelData::new();
+            let (rows, bias) = model.arm_rows_mut(&q, &qd, &mut d);
+            model.compute(&q, &qd, &mut d);
+            for r in 0..3 {
+                for c in 0..6 {
+                    assert!((rows[(r, c)] - d.m[(3 + r, c)]).abs() < 1e-12);
+                }
+                assert!((bias[r] - d.bias[3 + r]).abs() < 1e-10 * (1.0 + d.bias.norm()));
+            }
         }
     }
 
