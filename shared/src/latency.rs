@@ -132,22 +132,9 @@ impl LatencyHistogram {
         &self.hist
     }
 
-    /// p50 … p99.99, max, count and mean.
+    /// p50 … p99.99, max, count and mean (see [`percentiles`]).
     pub fn percentiles(&self) -> Percentiles {
-        let h = &self.hist;
-        if h.is_empty() {
-            return Percentiles::default();
-        }
-        Percentiles {
-            p50: h.value_at_quantile(0.50),
-            p90: h.value_at_quantile(0.90),
-            p99: h.value_at_quantile(0.99),
-            p999: h.value_at_quantile(0.999),
-            p9999: h.value_at_quantile(0.9999),
-            max: h.max(),
-            count: h.len(),
-            mean: h.mean().round() as u64,
-        }
+        percentiles(&self.hist)
     }
 
     /// The `.hgrm` text (see [`write_hgrm_text`]). Not real-time safe.
@@ -158,6 +145,23 @@ impl LatencyHistogram {
     /// Writes [`Self::hgrm_text`] to `path`. Not real-time safe.
     pub fn write_hgrm(&self, path: &Path) -> io::Result<()> {
         write_hgrm(&self.hist, path)
+    }
+}
+
+/// p50 … p99.99, max, count and mean of `h` (all zero when `h` is empty).
+pub fn percentiles(h: &Histogram<u64>) -> Percentiles {
+    if h.is_empty() {
+        return Percentiles::default();
+    }
+    Percentiles {
+        p50: h.value_at_quantile(0.50),
+        p90: h.value_at_quantile(0.90),
+        p99: h.value_at_quantile(0.99),
+        p999: h.value_at_quantile(0.999),
+        p9999: h.value_at_quantile(0.9999),
+        max: h.max(),
+        count: h.len(),
+        mean: h.mean().round() as u64,
     }
 }
 

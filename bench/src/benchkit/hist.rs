@@ -18,7 +18,7 @@
 //!   histogram (its overflows) are recorded at cyclictest's maximum.
 
 use hdrhistogram::Histogram;
-use omm_shared::latency::{Percentiles, HIGHEST_NS, LOWEST_NS, SIGFIG};
+use omm_shared::latency::{HIGHEST_NS, LOWEST_NS, SIGFIG};
 
 /// A latency histogram [ns] with the bounds of `omm_shared::latency`.
 pub type Hist = Histogram<u64>;
@@ -34,22 +34,9 @@ pub fn add(into: &mut Hist, other: &Hist) {
         .expect("histograms with identical bounds add");
 }
 
-/// p50 … p99.99, max, count and mean of `h`.
-pub fn percentiles(h: &Hist) -> Percentiles {
-    if h.is_empty() {
-        return Percentiles::default();
-    }
-    Percentiles {
-        p50: h.value_at_quantile(0.50),
-        p90: h.value_at_quantile(0.90),
-        p99: h.value_at_quantile(0.99),
-        p999: h.value_at_quantile(0.999),
-        p9999: h.value_at_quantile(0.9999),
-        max: h.max(),
-        count: h.len(),
-        mean: h.mean().round() as u64,
-    }
-}
+/// p50 … p99.99, max, count and mean of `h`: the same computation as
+/// `omm_shared::latency::LatencyHistogram::percentiles`.
+pub use omm_shared::latency::percentiles;
 
 /// Rebuilds a histogram from `.hgrm` text (values in ns).
 pub fn parse_hgrm(text: &str) -> Result<Hist, String> {
