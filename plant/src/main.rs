@@ -60,18 +60,9 @@ fn usage(message: String) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
+    let args: Args = match omm_shared::cli::parse_args(usage) {
         Ok(a) => a,
-        Err(e) => {
-            use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
-                let _ = e.print();
-                return ExitCode::SUCCESS;
-            }
-            let text = e.render().to_string();
-            let first = text.lines().next().unwrap_or("invalid arguments");
-            return usage(first.strip_prefix("error: ").unwrap_or(first).to_string());
-        }
+        Err(code) => return code,
     };
     let Some(mode) = Mode::parse(&args.mode) else {
         return usage(format!(

@@ -97,18 +97,9 @@ fn other_cpu(cpu: usize) -> Option<usize> {
 }
 
 fn main() -> ExitCode {
-    let args = match Args::try_parse() {
+    let args: Args = match omm_shared::cli::parse_args(usage) {
         Ok(a) => a,
-        Err(e) => {
-            use clap::error::ErrorKind;
-            if matches!(e.kind(), ErrorKind::DisplayHelp | ErrorKind::DisplayVersion) {
-                let _ = e.print();
-                return ExitCode::SUCCESS;
-            }
-            let text = e.render().to_string();
-            let first = text.lines().next().unwrap_or("invalid arguments");
-            return usage(first.strip_prefix("error: ").unwrap_or(first));
-        }
+        Err(code) => return code,
     };
     if let Err(m) = omm_shared::abi::validate_robot_name(&args.robot) {
         return usage(format!("--robot: {m}"));
