@@ -153,20 +153,27 @@ fn rt_setup(name: &str, priority: i32, cpu: Option<usize>) -> rt::RtReport {
     report
 }
 
-/// The controller's role: answer every state with a command.
-fn pong(args: &Args) -> Result<(), String> {
+/// The iceoryx2 node `node_name` (after cleaning up dead nodes) and the two
+/// services of `robot`, opened as omm-plant and omm-controller open them:
+/// `(node, state, command)`. The node must outlive the channels' ports.
+fn open_services(
+    node_name: &str,
+    robot: &str,
+) -> Result<(impl Sized, Channel<PlantState>, Channel<Command>), String> {
     let cfg = ipc::config().map_err(|e| e.to_string())?;
     ipc::cleanup_dead_nodes(&cfg);
-    let node = ipc::create_node("omm-pingpong-pong", &cfg).map_err(|e| e.to_string())?;
-    let state =
-        Channel::<PlantState>::open(&node, &state_service(&args.robot), qos::MAX_PUBLISHERS)
+    let node = ipc::create_node(node_name, &cfg).map_err(|e| e.to_string())?;
+    let state = Channel::<PlantState>::open(&node, &state_service(robot), qos::MAX_PUBLISHERS)
+        .map_err(|e| e.to_string())?;
+    let command =
+        Channel::<Command>::open(&node, &command_service(robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(|e| e.to_string())?;
-    let command = Channel::<Command>::open(
-        &node,
-        &command_service(&args.robot),
-        qos::COMMAND_MAX_PUBLISHERS,
-    )
-    .map_err(|e| e.to_string())?;
+    Ok((node, state, command))
+}
+
+/// The controller's role: answer every state with a command.
+fn pong(args: &Args) -> Result<(), String> {
+    let (_node, state, command) = open_services("omm-pingpong-pong", &args.robot)?;
     let rx: Receiver<PlantState> = state.receiver().map_err(|e| e.to_string())?;
     let tx: Sender<Command> = command.sender().map_err(|e| e.to_string())?;
     rt_setup("omm-pong", args.priority, Some(args.cpu));
@@ -254,18 +261,7 @@ fn ping(args: &Args) -> Result<(), String> {
     let dir = args.out.join("pingpong");
     std::fs::create_dir_all(&dir).map_err(|e| format!("--out: {}: {e}", dir.display()))?;
 
-    let cfg = ipc::config().map_err(|e| e.to_string())?;
-    ipc::cleanup_dead_nodes(&cfg);
-    let node = ipc::create_node("omm-pingpong-ping", &cfg).map_err(|e| e.to_string())?;
-    let state =
-        Channel::<PlantState>::open(&node, &state_service(&args.robot), qos::MAX_PUBLISHERS)
-            .map_err(|e| e.to_string())?;
-    let command = Channel::<Command>::open(
-        &node,
-        &command_service(&args.robot),
-        qos::COMMAND_MAX_PUBLISHERS,
-    )
-    .map_err(|e| e.to_string())?;
+    let (_node, state, command) = open_services("omm-pingpong-ping", &args.robot)?;
     let tx: Sender<PlantState> = state.sender().map_err(|e| e.to_string())?;
     let rx: Receiver<Command> = command.receiver().map_err(|e| e.to_string())?;
 
