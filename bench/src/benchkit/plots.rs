@@ -190,6 +190,24 @@ macro_rules! draw_curves {
     }};
 }
 
+/// The legend of every plot: upper left, on a white, framed box.
+fn draw_legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 18))
+        .margin(12)
+        .draw()
+}
+
 /// Latency [µs, log] against percentile (HdrHistogram's 1/(1−p) axis).
 /// Curve points are `(1/(1−p), µs)` (see `hist::percentile_curve`).
 pub fn percentile_plot(path: &Path, title: &str, curves: &[Curve]) -> Result<(), String> {
@@ -232,15 +250,7 @@ pub fn percentile_plot(path: &Path, title: &str, curves: &[Curve]) -> Result<(),
         .draw()
         .map_err(|e| err(&e))?;
     draw_curves!(chart, curves, err);
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 18))
-        .margin(12)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&mut chart).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
@@ -285,15 +295,7 @@ pub fn scaling_plot(
         .draw()
         .map_err(|e| err(&e))?;
     draw_curves!(chart, curves, err);
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 18))
-        .margin(12)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&mut chart).map_err(|e| err(&e))?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
