@@ -262,6 +262,24 @@ impl Model {
         d.bias = d.c * qd + d.g;
     }
 
+    /// `J̇vb q̇ = −Σ_t L_bt ψ̇_t² u(ψ_t)` for each link: the centre-of-mass
+    /// acceleration due to the rates alone (needs [`Model::kinematics`] first).
+    fn velocity_accelerations(&self, qd: &Vector6<f64>, d: &ModelData) -> [Vector2<f64>; 3] {
+        let psid = [
+            qd[2],
+            qd[2] + qd[3],
+            qd[2] + qd[3] + qd[4],
+            qd[2] + qd[3] + qd[4] + qd[5],
+        ];
+        core::array::from_fn(|b| {
+            let mut acc = Vector2::zeros();
+            for t in 0..4 {
+                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
+            }
+            acc
+        })
+    }
+
     /// `M(q)` into `d.m` and the bias `C(q, q̇) q̇ + G(q)` into `d.bias`, the
     /// latter in the Newton–Euler form `Σ_b m_b Jvbᵀ (J̇vb q̇)` (equal to the
     /// Christoffel form because every `Jω` is constant; the test
@@ -272,19 +290,10 @@ impl Model {
     /// Real-time safe: no allocation.
     pub fn mass_and_bias_mut(&self, q: &Vector6<f64>, qd: &Vector6<f64>, d: &mut ModelData) {
         self.mass_matrix_mut(q, d);
-        let psid = [
-            qd[2],
-            qd[2] + qd[3],
-            qd[2] + qd[3] + qd[4],
-            qd[2] + qd[3] + qd[4] + qd[5],
-        ];
+        let acc = self.velocity_accelerations(qd, d);
         let mut out = Vector6::zeros();
         for b in 0..3 {
-            let mut acc = Vector2::zeros();
-            for t in 0..4 {
-                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
-            }
-            out += self.m[b] * d.jv[b].transpose() * acc;
+            out += self.m[b] * d.jv[b].transpose() * acc[b];
         }
         d.g = self.gravity(q);
         d.bias = out + d.g;
@@ -303,23 +312,14 @@ impl Model {
         d: &mut ModelData,
     ) -> (SMatrix<f64, 3, 6>, nalgebra::Vector3<f64>) {
         self.kinematics(q, d);
-        let psid = [
-            qd[2],
-            qd[2] + qd[3],
-            qd[2] + qd[3] + qd[4],
-            qd[2] + qd[3] + qd[4] + qd[5],
-        ];
+        let acc = self.velocity_accelerations(qd, d);
         let mut rows = self.m_const.fixed_view::<3, 6>(3, 0).into_owned();
         let mut bias = nalgebra::Vector3::zeros();
         for b in 0..3 {
             let jv = &d.jv[b];
             let jv_arm = jv.fixed_view::<2, 3>(0, 3);
             rows += self.m[b] * jv_arm.transpose() * jv;
-            let mut acc = Vector2::zeros();
-            for t in 0..4 {
-                acc -= self.lever[b][t] * psid[t] * psid[t] * d.u[t];
-            }
-            bias += self.m[b] * jv_arm.transpose() * acc;
+            bias += self.m[b] * jv_arm.transpose() * acc[b];
         }
         (rows, bias)
     }
