@@ -20,23 +20,29 @@ pub enum Mode {
     /// Free-running 1 kHz loop on absolute deadlines; newest state each tick.
     #[default]
     Realtime,
+    /// The plant/bridge's cycle paces the loop: wake on each state event,
+    /// answer state k at once, with the realtime staleness rules (no new
+    /// state within `state_timeout_periods` ⇒ Hold).
+    Paced,
     /// Wake on each state; answer state k with a command for k.
     Lockstep,
 }
 
 impl Mode {
-    /// `"realtime"` or `"lockstep"`.
+    /// `"realtime"`, `"paced"` or `"lockstep"`.
     pub fn name(&self) -> &'static str {
         match self {
             Self::Realtime => "realtime",
+            Self::Paced => "paced",
             Self::Lockstep => "lockstep",
         }
     }
 
-    /// Parses `realtime` / `lockstep`.
+    /// Parses `realtime` / `paced` / `lockstep`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "realtime" => Some(Self::Realtime),
+            "paced" => Some(Self::Paced),
             "lockstep" => Some(Self::Lockstep),
             _ => None,
         }
@@ -123,7 +129,7 @@ pub struct ControllerConfig {
     /// Robot name in the service names `omm/<robot>/…` (default `"robot0"`);
     /// 1..=64 characters of `[A-Za-z0-9_-]`. CLI `--robot`.
     pub robot: String,
-    /// `"realtime"` (default) or `"lockstep"`. CLI `--mode`.
+    /// `"realtime"` (default), `"paced"` or `"lockstep"`. CLI `--mode`.
     pub mode: Mode,
     /// `"ahc"` (default) or `"ctc"`. CLI `--controller`.
     pub controller: ControllerKind,
@@ -387,10 +393,10 @@ impl ControllerConfig {
     }
 
     /// Staleness bound [ns]: `state_timeout_periods × period_ns` in realtime
-    /// mode, `lockstep_timeout_ms` in lockstep mode.
+    /// and paced mode, `lockstep_timeout_ms` in lockstep mode.
     pub fn state_timeout_ns(&self) -> u64 {
         match self.mode {
-            Mode::Realtime => u64::from(self.state_timeout_periods) * self.period_ns,
+            Mode::Realtime | Mode::Paced => u64::from(self.state_timeout_periods) * self.period_ns,
             Mode::Lockstep => self.lockstep_timeout_ms * 1_000_000,
         }
     }
@@ -400,7 +406,9 @@ impl ControllerConfig {
         u64::from(self.command_validity_periods) * self.period_ns
     }
 
-    /// Bounded run length in cycles (realtime) or states (lockstep); `None` = unbounded.
+    /// Bounded run length in periods: cycles (realtime), states answered
+    /// (lockstep; paced also stops after this many periods of wall time
+    /// from its first state); `None` = unbounded.
     pub fn duration_periods(&self) -> Option<u64> {
         (self.duration_s > 0.0)
             .then(|| ((self.duration_s * 1e9 / self.period_ns as f64).round() as u64).max(1))

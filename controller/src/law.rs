@@ -200,6 +200,26 @@ impl ArmLaw {
         self.qdd2_est = Vector3::zeros();
     }
 
+    /// After a non-finite law output the learned weights are not trusted:
+    /// `Ŵ` goes back to its initial value `Ŵ(0) = 0` (so re-arming cannot
+    /// fault again on the same weights) and the filter history is
+    /// forgotten. A no-op for the weights of CTC. Real-time safe.
+    pub fn reset_learning(&mut self) {
+        if let Some(r) = self.rbf.as_mut() {
+            r.reset();
+        }
+        self.reset_history();
+        self.diag.w_norm = 0.0;
+    }
+
+    /// Test hook: makes the next AHC output non-finite (a NaN weight).
+    #[cfg(test)]
+    pub(crate) fn poison_weights_for_test(&mut self) {
+        if let Some(r) = self.rbf.as_mut() {
+            r.poison_for_test();
+        }
+    }
+
     /// One control step from `state` at trajectory time `t` [s] (the state's
     /// `sim_time_ns`). Calling it again with the same state (same `t`)
     /// does not advance the learning law or the acceleration filter, so

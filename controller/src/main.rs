@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
-//!                [--controller ahc|ctc] [--mode realtime|lockstep]
+//!                [--controller ahc|ctc] [--mode realtime|paced|lockstep]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
 //! ```
 //!
@@ -21,12 +21,14 @@
 use clap::Parser;
 use omm_controller::alloc_count::{self, CountingAlloc};
 use omm_controller::config::{ConfigError, ControllerConfig, Mode};
-use omm_controller::runtime::{metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock};
+use omm_controller::runtime::{
+    metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
+};
 use omm_controller::safety::SafetyConfig;
 use omm_controller::{ArmLaw, LawConfig};
 use omm_shared::abi::{command_service, qos, state_service, status_service};
 use omm_shared::abi::{Command, ControllerStatus, PlantState};
-use omm_shared::ipc::{self, Channel, IpcError};
+use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::rt::{self, RtRequest};
 use omm_shared::scenario::{ControllerKind, Scenario};
@@ -62,8 +64,9 @@ struct Cli {
     /// `ahc` or `ctc` [default: ahc].
     #[arg(long, value_name = "ahc|ctc")]
     controller: Option<String>,
-    /// `realtime` or `lockstep` [default: realtime].
-    #[arg(long, value_name = "realtime|lockstep")]
+    /// `realtime`, `paced` (the plant/bridge's cycle paces the loop) or
+    /// `lockstep` [default: realtime].
+    #[arg(long, value_name = "realtime|paced|lockstep")]
     mode: Option<String>,
     /// Run length [s]; absent or 0 = until SIGINT/SIGTERM. Lockstep: states answered × period.
     #[arg(long, value_name = "S")]
@@ -148,7 +151,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
             cli_error(
                 "mode",
                 "--mode",
-                format!("'{m}' must be realtime or lockstep"),
+                format!("'{m}' must be realtime, paced or lockstep"),
             )
         })?;
     }
@@ -240,13 +243,23 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     }
 }
 
-fn loop_thread(
-    cfg: ControllerConfig,
-    scenario: Scenario,
-    law: ArmLaw,
-    dir: PathBuf,
-    counting: bool,
-) -> Result<(), Fail> {
+/// The iceoryx2 objects of one run. Field order is drop order: the ports
+/// go before the services they belong to, the node last.
+struct Services {
+    ports: Option<IpcPorts>,
+    _channels: (
+        Channel<PlantState>,
+        Channel<ControllerStatus>,
+        Channel<Command>,
+    ),
+    _node: Node<Ipc>,
+    /// Dead nodes whose resources were removed at start.
+    cleaned: usize,
+}
+
+/// Cleans dead nodes, creates the node and opens the three services
+/// (state subscriber first, then status and the single command publisher).
+fn open_services(robot: &str) -> Result<Services, Fail> {
     let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
     let icfg = ipc::config().map_err(ipc_err)?;
     let (dead, cleaned) = ipc::cleanup_dead_nodes(&icfg);
@@ -254,11 +267,10 @@ fn loop_thread(
         eprintln!("omm-controller: removed the stale resources of {cleaned} of {dead} dead iceoryx2 node(s)");
     }
     let node = ipc::create_node("omm-controller", &icfg).map_err(ipc_err)?;
-    let robot = cfg.robot.clone();
-    let state_ch = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
+    let state_ch = Channel::<PlantState>::open(&node, &state_service(robot), qos::MAX_PUBLISHERS)
         .map_err(ipc_err)?;
     let status_ch =
-        Channel::<ControllerStatus>::open(&node, &status_service(&robot), qos::MAX_PUBLISHERS)
+        Channel::<ControllerStatus>::open(&node, &status_service(robot), qos::MAX_PUBLISHERS)
             .map_err(ipc_err)?;
     // Subscribe before publishing commands: a peer that waits for the command
     // publisher to appear, then publishes its first state, must find this
@@ -267,7 +279,7 @@ fn loop_thread(
     let state_rx = state_ch.receiver().map_err(ipc_err)?;
     let status_tx = status_ch.sender().map_err(ipc_err)?;
     let cmd_ch =
-        Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
+        Channel::<Command>::open(&node, &command_service(robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(ipc_err)?;
     let command = match cmd_ch.sender() {
         Ok(s) => s,
@@ -278,26 +290,37 @@ fn loop_thread(
         }
         Err(e) => return Err(ipc_err(e)),
     };
-    let ports = IpcPorts {
-        state: state_rx,
-        command,
-        status: status_tx,
-    };
+    Ok(Services {
+        ports: Some(IpcPorts {
+            state: state_rx,
+            command,
+            status: status_tx,
+        }),
+        _channels: (state_ch, status_ch, cmd_ch),
+        _node: node,
+        cleaned,
+    })
+}
 
+/// The loop's parameters from the configuration.
+fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
     // In lockstep a run of N periods has N + 1 states (t = 0 … N·period) and
     // a plant given the same --duration waits for the answer to the last one,
-    // so the controller answers N + 1 states before it stops.
+    // so the controller answers N + 1 states before it stops. Paced mode
+    // answers at most as many, and stops after N periods of wall time from
+    // its first state (a plant that skipped periods publishes fewer).
     let max_periods = match cfg.mode {
-        Mode::Lockstep => cfg.duration_periods().map(|n| n + 1),
+        Mode::Lockstep | Mode::Paced => cfg.duration_periods().map(|n| n + 1),
         Mode::Realtime => cfg.duration_periods(),
     };
     let log_rows = match max_periods {
         Some(n) => (n / u64::from(cfg.log.every) + 2) as usize,
         None => cfg.log.ring_rows,
     };
-    let loop_cfg = LoopConfig {
+    LoopConfig {
         mode: match cfg.mode {
             Mode::Realtime => LoopMode::Realtime,
+            Mode::Paced => LoopMode::Paced,
             Mode::Lockstep => LoopMode::Lockstep,
         },
         period_ns: cfg.period_ns,
@@ -308,8 +331,52 @@ fn loop_thread(
         alloc_warmup_cycles: cfg.alloc_warmup_cycles,
         log_every: cfg.log.every,
         log_rows,
-        settle_s: scenario.settle_s,
+        settle_s,
+    }
+}
+
+/// Switches the calling (loop) thread to real time — after every
+/// allocation of the set-up — and prints the one-line banner.
+fn enter_realtime(cfg: &ControllerConfig, bounded: bool) -> rt::RtReport {
+    let rt_report = rt::setup_thread(&RtRequest {
+        thread_name: Some(LOOP_THREAD.into()),
+        lock_memory: cfg.lock_memory,
+        priority: cfg.priority,
+        cpu: cfg.cpu(),
+        prefault_stack_kib: cfg.prefault_stack_kib,
+    });
+    for w in rt_report.warnings() {
+        eprintln!("omm-controller: {w}");
+    }
+    let duration = if bounded {
+        format!("{} s", cfg.duration_s)
+    } else {
+        "until SIGINT/SIGTERM".to_string()
     };
+    println!(
+        "omm-controller: robot {}, {}, {} mode, period {} µs, {duration}; real-time: {}",
+        cfg.robot,
+        cfg.controller.name(),
+        cfg.mode.name(),
+        cfg.period_ns as f64 / 1000.0,
+        rt_report.one_line()
+    );
+    rt_report
+}
+
+/// Opens the services, builds the loop, runs it, sends the final Hold, and
+/// writes the outputs. Runs on the loop thread, which owns every iceoryx2
+/// object (they are not `Send`).
+fn loop_thread(
+    cfg: ControllerConfig,
+    scenario: Scenario,
+    law: ArmLaw,
+    dir: PathBuf,
+    counting: bool,
+) -> Result<(), Fail> {
+    let mut services = open_services(&cfg.robot)?;
+    let ports = services.ports.take().expect("opened with ports");
+    let loop_cfg = loop_config(&cfg, scenario.settle_s);
     let safety = SafetyConfig {
         state_timeout_ns: cfg.state_timeout_ns(),
         rearm_good_states: cfg.rearm_good_states,
@@ -326,29 +393,7 @@ fn loop_thread(
     .map_err(|e| Fail::Run(format!("{}: {e}", hlog_path.display())))?;
     let mut ctl = Controller::new(ports, MonotonicClock, loop_cfg, law, safety, Some(hlog));
 
-    // Real-time set-up of this thread (after every allocation above).
-    let rt_report = rt::setup_thread(&RtRequest {
-        thread_name: Some(LOOP_THREAD.into()),
-        lock_memory: cfg.lock_memory,
-        priority: cfg.priority,
-        cpu: cfg.cpu(),
-        prefault_stack_kib: cfg.prefault_stack_kib,
-    });
-    for w in rt_report.warnings() {
-        eprintln!("omm-controller: {w}");
-    }
-    let duration = match max_periods {
-        Some(_) => format!("{} s", cfg.duration_s),
-        None => "until SIGINT/SIGTERM".to_string(),
-    };
-    println!(
-        "omm-controller: robot {robot}, {}, {} mode, period {} µs, {duration}; real-time: {}",
-        cfg.controller.name(),
-        cfg.mode.name(),
-        cfg.period_ns as f64 / 1000.0,
-        rt_report.one_line()
-    );
-
+    let rt_report = enter_realtime(&cfg, loop_cfg.max_periods.is_some());
     let stop = ctl.run(&rt::stop_requested);
     ctl.shutdown();
     rt::set_normal_priority();
@@ -365,20 +410,10 @@ fn loop_thread(
     let report = ctl.report();
     let mem = rt::mem_usage();
     let mut files = vec![hlog_path.display().to_string()];
-    for (name, h) in ctl.histograms().named() {
-        let p = dir.join(format!("{name}.hgrm"));
-        h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
-        files.push(p.display().to_string());
-    }
-    let traj = dir.join("trajectory.csv");
-    omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
-    files.push(traj.display().to_string());
-
-    let mut summary = serde_json::to_value(&report).map_err(|e| Fail::Run(e.to_string()))?;
-    let sim_span = report.sim_time_s[1] - report.sim_time_s[0];
+    files.extend(write_traces(&dir, &ctl)?);
     let extra = serde_json::json!({
         "program": "omm-controller",
-        "robot": robot,
+        "robot": cfg.robot,
         "mode": cfg.mode.name(),
         "controller": cfg.controller.name(),
         "scenario": scenario.name,
@@ -395,13 +430,50 @@ fn loop_thread(
         "rss_kb": mem.rss_kb,
         "hwm_kb": mem.hwm_kb,
         "locked_kb": mem.locked_kb,
-        "speed_x_realtime": if report.wall_s > 0.0 { sim_span / report.wall_s } else { 0.0 },
+        "speed_x_realtime": speed_x_realtime(&report),
         "interval_log": hlog_stats,
         "rt": rt_report,
-        "dead_nodes_cleaned": cleaned,
+        "dead_nodes_cleaned": services.cleaned,
         "config": cfg,
         "files": files,
     });
+    write_summary(&dir, &report, extra)?;
+    print_stop_line(stop, &report, &mem);
+    print_percentile_table(&ctl.histograms().named());
+    println!("omm-controller: wrote {}", dir.display());
+    Ok(())
+}
+
+/// Writes the four `.hgrm` files and `trajectory.csv`; returns their paths.
+fn write_traces(
+    dir: &Path,
+    ctl: &Controller<IpcPorts, MonotonicClock>,
+) -> Result<Vec<String>, Fail> {
+    let mut files = Vec::new();
+    for (name, h) in ctl.histograms().named() {
+        let p = dir.join(format!("{name}.hgrm"));
+        h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
+        files.push(p.display().to_string());
+    }
+    let traj = dir.join("trajectory.csv");
+    omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
+    files.push(traj.display().to_string());
+    Ok(files)
+}
+
+/// Trajectory time covered per wall second.
+fn speed_x_realtime(report: &RunReport) -> f64 {
+    let sim_span = report.sim_time_s[1] - report.sim_time_s[0];
+    if report.wall_s > 0.0 {
+        sim_span / report.wall_s
+    } else {
+        0.0
+    }
+}
+
+/// `DIR/summary.json`: the report's fields with `extra` merged in.
+fn write_summary(dir: &Path, report: &RunReport, extra: serde_json::Value) -> Result<(), Fail> {
+    let mut summary = serde_json::to_value(report).map_err(|e| Fail::Run(e.to_string()))?;
     if let (Some(s), Some(e)) = (summary.as_object_mut(), extra.as_object()) {
         for (k, v) in e {
             s.insert(k.clone(), v.clone());
@@ -412,15 +484,18 @@ fn loop_thread(
         &spath,
         serde_json::to_string_pretty(&summary).unwrap_or_default() + "\n",
     )
-    .map_err(|e| Fail::Run(format!("{}: {e}", spath.display())))?;
+    .map_err(|e| Fail::Run(format!("{}: {e}", spath.display())))
+}
 
+/// The counters and the tracking line printed at the end.
+fn print_stop_line(stop: StopReason, report: &RunReport, mem: &rt::MemUsage) {
     let st = &report.stats;
     println!(
         "omm-controller: stopped ({}): {} cycles, {} overruns, {} hold cycles, {} faults, {} seq gaps; \
          loop allocations {} ({} B) over {} armed cycles; RSS {} KiB (peak {} KiB)",
         match stop {
-            omm_controller::runtime::StopReason::Duration => "duration",
-            omm_controller::runtime::StopReason::Signal => "signal",
+            StopReason::Duration => "duration",
+            StopReason::Signal => "signal",
         },
         st.cycles,
         st.overruns,
@@ -446,7 +521,4 @@ fn loop_thread(
             t.rms_after_settle[5]
         );
     }
-    print_percentile_table(&ctl.histograms().named());
-    println!("omm-controller: wrote {}", dir.display());
-    Ok(())
 }

@@ -140,6 +140,12 @@ impl Rbf {
         }
     }
 
+    /// Test hook: a NaN weight, so the next output is non-finite.
+    #[cfg(test)]
+    pub(crate) fn poison_for_test(&mut self) {
+        self.w[0] = [f64::NAN; 3];
+    }
+
     /// `φ` of the last evaluation.
     pub fn phi(&self) -> &[f64] {
         &self.phi

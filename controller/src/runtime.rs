@@ -7,10 +7,17 @@
 //!   (`sleep_until`), wake-up latency = actual wake − programmed deadline
 //!   (as cyclictest measures it), missed periods skipped and counted as
 //!   overruns (never a burst), the newest state each tick.
+//! * [`Controller::run_paced`]: the plant/bridge's cycle is the clock. Wake
+//!   on the state event and answer state k at once (`state_seq == k`); a
+//!   period without a new state runs a cycle without one, so the realtime
+//!   staleness rules apply (repeat while fresh, Hold once older than
+//!   `state_timeout`).
 //! * [`Controller::run_lockstep`]: wait for the state event (bounded by the
 //!   lockstep timeout, in short slices so a stop request is seen), answer
 //!   state k with a command whose `state_seq == k`.
-//! * Trajectory time is the used state's `sim_time_ns` in both modes.
+//! * Trajectory time is the used state's `sim_time_ns` in every mode.
+//! * Overruns (realtime only: the other modes do not own the clock) follow
+//!   the one definition of [`omm_shared::rt::Pacer`].
 //! * Each cycle: [`Safety::tick`] decides Run or Hold; Run with a new state
 //!   runs [`ArmLaw::update`]; Run without a new state (the state is still
 //!   fresh) repeats the last Run command with a new seq and stamp; Hold
@@ -29,6 +36,7 @@ use omm_shared::abi::{
 };
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
+use omm_shared::rt::Pacer;
 use omm_shared::scenario::ControllerKind;
 use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
 use serde::Serialize;
@@ -113,7 +121,10 @@ impl Ports for IpcPorts {
 pub enum LoopMode {
     /// Absolute deadlines, newest state each tick.
     Realtime,
-    /// Wake on each state.
+    /// Wake on each state; a period without one is a cycle without a state
+    /// (realtime staleness rules).
+    Paced,
+    /// Wake on each state; wait up to the lockstep timeout.
     Lockstep,
 }
 
@@ -130,7 +141,9 @@ pub struct LoopConfig {
     pub lockstep_timeout_ns: u64,
     /// Status every N cycles (≥ 1).
     pub status_every: u32,
-    /// Realtime: cycles to run; lockstep: states to answer. `None` = until stopped.
+    /// Realtime: cycles to run; lockstep: states to answer; paced: states to
+    /// answer, and at most this many periods of wall time after the first
+    /// state. `None` = until stopped.
     pub max_periods: Option<u64>,
     /// Cycles before the allocation counter is armed.
     pub alloc_warmup_cycles: u64,
@@ -288,6 +301,9 @@ pub struct LoopStats {
     pub repeated_commands: u64,
     /// Lockstep: waits that ended without a state.
     pub lockstep_timeouts: u64,
+    /// Paced: periods that passed without a new state (each ran a cycle
+    /// without one: repeat while fresh, then Hold).
+    pub paced_missed_states: u64,
     /// Law outputs that were not finite (turned into Hold).
     pub law_faults: u64,
     /// Commands published (including the final Hold).
@@ -591,6 +607,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     self.last_error = e;
                     self.tracking.add(t, &e);
                 } else {
+                    // The weights that produced it are not trusted again.
+                    self.law.reset_learning();
                     self.safety.force_hold();
                     self.stats.law_faults += 1;
                     reason = HOLD_NON_FINITE;
@@ -709,11 +727,12 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             .cfg
             .max_periods
             .map(|n| start.saturating_add(n.saturating_mul(period)));
-        let mut next = start + period;
+        let mut pacer = Pacer::new(start + period, period);
         loop {
             if stop() {
                 return self.end(StopReason::Signal);
             }
+            let next = pacer.deadline();
             if end.is_some_and(|e| next > e) {
                 return self.end(StopReason::Duration);
             }
@@ -731,36 +750,56 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             let s = self.ports.newest_state();
             self.cycle(t_read, s);
             self.after_cycle(wake);
-            next += period;
-            let now = self.clock.now_ns();
-            if now >= next {
-                let missed = (now - next) / period + 1;
-                self.stats.overruns += missed;
-                next += missed * period;
-            }
+            pacer.advance(self.clock.now_ns());
+            self.stats.overruns = pacer.overruns();
         }
     }
 
-    /// Lockstep loop until `stop()` or the configured number of states.
+    /// Lockstep loop until `stop()` or the configured number of states:
+    /// waits up to the lockstep timeout for each state.
     ///
     /// Real-time safe: no allocation, no lock, no formatting.
     pub fn run_lockstep(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
+        self.run_on_states(stop, LoopMode::Lockstep)
+    }
+
+    /// Paced loop until `stop()`, the configured number of states, or that
+    /// many periods of wall time after the first state: waits one period for
+    /// each state; a period without one runs a cycle without a state.
+    ///
+    /// Real-time safe: no allocation, no lock, no formatting.
+    pub fn run_paced(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
+        self.run_on_states(stop, LoopMode::Paced)
+    }
+
+    /// The state-driven loop of lockstep and paced mode (they differ in how
+    /// long they wait for a state and in the wall-time bound).
+    fn run_on_states(&mut self, stop: &dyn Fn() -> bool, mode: LoopMode) -> StopReason {
         self.begin();
-        let timeout = self.cfg.lockstep_timeout_ns;
+        let paced = mode == LoopMode::Paced;
+        let wait = if paced {
+            self.cfg.period_ns
+        } else {
+            self.cfg.lockstep_timeout_ns
+        };
         let mut last_cycle = self.clock.now_ns();
+        let mut wall_end: Option<u64> = None;
         loop {
             if stop() {
                 return self.end(StopReason::Signal);
             }
-            if self
+            let answered_all = self
                 .cfg
                 .max_periods
-                .is_some_and(|n| self.safety.counters().states >= n)
-            {
+                .is_some_and(|n| self.safety.counters().states >= n);
+            if answered_all || wall_end.is_some_and(|e| last_cycle >= e) {
                 return self.end(StopReason::Duration);
             }
-            let deadline = last_cycle.saturating_add(timeout);
+            let deadline = last_cycle.saturating_add(wait);
             let received = loop {
+                // Events first, then the sample: a sample that lands after
+                // the drain leaves its event pending, so the wait wakes.
+                self.ports.drain_state_events();
                 if let Some(s) = self.ports.newest_state() {
                     break Some(s);
                 }
@@ -780,6 +819,14 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     self.record(metric::PERIOD, t_read.saturating_sub(p));
                 }
                 self.prev_wake_ns = Some(t_read);
+                if paced && wall_end.is_none() {
+                    wall_end = self
+                        .cfg
+                        .max_periods
+                        .map(|n| t_read.saturating_add(n.saturating_mul(self.cfg.period_ns)));
+                }
+            } else if paced {
+                self.stats.paced_missed_states += 1;
             } else {
                 self.stats.lockstep_timeouts += 1;
             }
@@ -793,6 +840,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     pub fn run(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
         match self.cfg.mode {
             LoopMode::Realtime => self.run_realtime(stop),
+            LoopMode::Paced => self.run_paced(stop),
             LoopMode::Lockstep => self.run_lockstep(stop),
         }
     }
@@ -1118,6 +1166,96 @@ mod tests {
             .status
             .iter()
             .all(|s| s.hold_reason != HOLD_REARMING || s.mode == MODE_HOLD));
+    }
+
+    #[test]
+    fn paced_answers_each_state_at_once_and_holds_when_states_stop() {
+        let mut c = controller(LoopMode::Paced, Some(1_000));
+        let t0 = 1_000 * MS;
+        // States every period for 100 periods, 20 periods of silence, then 100 more.
+        let mut stamps = Vec::new();
+        let mut seq = 0;
+        for k in 0..220u64 {
+            if (100..120).contains(&k) {
+                continue;
+            }
+            seq += 1;
+            let t = t0 + k * MS + 50_000;
+            stamps.push((seq, t));
+            c.ports_mut().pending.push_back((t, plant_state(seq, t)));
+        }
+        // 200 states < 1000: neither bound ends it; stop once the script is done.
+        let stop_at = t0 + 221 * MS;
+        let clock = c.clock_mut().clone();
+        let stop = move || *clock.0.borrow() >= stop_at;
+        assert_eq!(c.run(&stop), StopReason::Signal);
+        let cmds = &c.ports().commands;
+        // Every state got its answer at the instant it arrived (the fake
+        // clock does not advance during compute).
+        for (k, t) in &stamps {
+            let first = cmds.iter().find(|x| x.state_seq == *k).unwrap();
+            assert_eq!(first.stamp_ns, *t, "state {k} answered at once");
+        }
+        // The silence: a few repeats while fresh (< 3 periods), then Hold
+        // once per period, then re-armed after 10 good states.
+        let st = *c.stats();
+        assert!(st.paced_missed_states >= 19, "{st:?}");
+        let silence: Vec<&Command> = cmds
+            .iter()
+            .filter(|x| x.state_seq == 100 && x.stamp_ns > stamps[99].1)
+            .collect();
+        assert!(silence.len() >= 19, "one command per silent period");
+        assert_eq!(
+            silence[0].mode, MODE_RUN,
+            "repeated while the state is fresh"
+        );
+        assert!(silence.last().unwrap().mode == MODE_HOLD);
+        let after = |k: u64| cmds.iter().find(|x| x.state_seq == k).unwrap().mode;
+        assert_eq!(after(109), MODE_HOLD, "re-arming");
+        assert_eq!(after(110), MODE_RUN, "re-armed at the 10th good state");
+        assert_eq!(c.safety_counters().faults, 1);
+        assert_eq!(st.overruns, 0, "paced mode does not own the clock");
+    }
+
+    #[test]
+    fn paced_stops_after_the_duration_of_wall_time_from_the_first_state() {
+        let mut c = controller(LoopMode::Paced, Some(50));
+        let t0 = 1_000 * MS;
+        // A plant that publishes only every other period: 25 states in 50 ms.
+        for k in 0..40u64 {
+            let t = t0 + 5 * MS + 2 * k * MS;
+            c.ports_mut().pending.push_back((t, plant_state(k + 1, t)));
+        }
+        assert_eq!(c.run(&|| false), StopReason::Duration);
+        let r = c.report();
+        assert!(
+            (25..=27).contains(&r.states_received),
+            "{}",
+            r.states_received
+        );
+    }
+
+    #[test]
+    fn a_non_finite_law_output_resets_the_learned_weights() {
+        let mut c = controller(LoopMode::Lockstep, Some(200));
+        let t0 = 1_000 * MS;
+        for k in 1..=200u64 {
+            let t = t0 + k * 100_000;
+            c.ports_mut().pending.push_back((t, plant_state(k, t)));
+        }
+        // Arm and learn for 100 states.
+        c.cfg.max_periods = Some(100);
+        c.run(&|| false);
+        assert!(c.law().diagnostics().w_norm > 0.0, "learned something");
+        c.law.poison_weights_for_test();
+        c.cfg.max_periods = Some(200);
+        c.run(&|| false);
+        let cmds = &c.ports().commands;
+        let by_seq = |k: u64| cmds.iter().rfind(|x| x.state_seq == k).unwrap().mode;
+        assert_eq!(by_seq(101), MODE_HOLD, "the non-finite output is not sent");
+        assert_eq!(c.stats().law_faults, 1, "re-arming does not fault again");
+        assert_eq!(by_seq(200), MODE_RUN, "re-armed on fresh weights");
+        assert!(c.law().rbf().unwrap().weight_norm().is_finite());
     }
 
     #[test]

@@ -164,7 +164,9 @@ impl Safety {
                 fresh = true;
                 self.counters.states += 1;
                 match prev {
-                    Some(p) if s.seq > p + 1 => self.counters.seq_gaps += s.seq - p - 1,
+                    // `s.seq > p` first, so `s.seq - p - 1` cannot overflow
+                    // (not even at `p = u64::MAX − 1`, nor wrap at `u64::MAX`).
+                    Some(p) if s.seq > p => self.counters.seq_gaps += s.seq - p - 1,
                     Some(p) if s.seq < p => self.counters.seq_resets += 1,
                     _ => {}
                 }
@@ -346,6 +348,18 @@ mod tests {
         assert_eq!(s.counters().seq_gaps, 3);
         assert_eq!(s.counters().seq_resets, 1);
         assert_eq!(s.counters().faults, 0);
+    }
+
+    #[test]
+    fn seq_near_u64_max_neither_overflows_nor_counts_false_gaps() {
+        let mut s = Safety::new(cfg());
+        s.tick(1_000, Some(&state(u64::MAX - 2, 1_000)));
+        s.tick(2_000, Some(&state(u64::MAX, 2_000)));
+        assert_eq!(s.counters().seq_gaps, 1);
+        // A peer that wraps (or restarts) after u64::MAX: a reset, no panic.
+        s.tick(3_000, Some(&state(1, 3_000)));
+        assert_eq!(s.counters().seq_resets, 1);
+        assert_eq!(s.counters().seq_gaps, 1);
     }
 
     #[test]

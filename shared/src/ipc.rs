@@ -29,6 +29,10 @@ use std::time::Duration;
 /// The service variant used everywhere (inter-process).
 pub type Ipc = ipc::Service;
 
+/// An iceoryx2 node (re-exported so that users of this module need no
+/// direct iceoryx2 dependency).
+pub use iceoryx2::prelude::Node;
+
 type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
 

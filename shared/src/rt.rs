@@ -406,6 +406,73 @@ pub fn sleep_until(abs_ns: u64) {
     }
 }
 
+/// The schedule of a periodic loop on absolute `CLOCK_MONOTONIC` deadlines,
+/// and the project's one definition of an **overrun**: a deadline is missed
+/// when the loop comes back to wait for it after it has passed. Missed
+/// deadlines are skipped and counted, never caught up (no burst), as
+/// cyclictest does. Used by every periodic loop (controller, plant/bridge
+/// runtime, `omm-pingpong`), so their `overruns` counters mean the same.
+///
+/// Real-time safe: plain arithmetic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pacer {
+    period_ns: u64,
+    next_ns: u64,
+    overruns: u64,
+}
+
+impl Pacer {
+    /// A schedule whose first deadline is `first_ns`; `period_ns` ≥ 1.
+    pub fn new(first_ns: u64, period_ns: u64) -> Self {
+        Self {
+            period_ns: period_ns.max(1),
+            next_ns: first_ns,
+            overruns: 0,
+        }
+    }
+
+    /// The deadline the loop waits for next [ns].
+    #[inline]
+    pub fn deadline(&self) -> u64 {
+        self.next_ns
+    }
+
+    /// The period [ns].
+    #[inline]
+    pub fn period(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Deadlines missed so far.
+    #[inline]
+    pub fn overruns(&self) -> u64 {
+        self.overruns
+    }
+
+    /// Sleeps until the current deadline ([`sleep_until`]).
+    #[inline]
+    pub fn sleep(&self) {
+        sleep_until(self.next_ns);
+    }
+
+    /// Called when the cycle's work is done, at `now_ns`: moves to the next
+    /// deadline, skipping (and counting) every deadline that has already
+    /// passed. Returns the number skipped this time.
+    #[inline]
+    pub fn advance(&mut self, now_ns: u64) -> u64 {
+        self.next_ns = self.next_ns.saturating_add(self.period_ns);
+        if now_ns < self.next_ns {
+            return 0;
+        }
+        let missed = (now_ns - self.next_ns) / self.period_ns + 1;
+        self.overruns += missed;
+        self.next_ns = self
+            .next_ns
+            .saturating_add(missed.saturating_mul(self.period_ns));
+        missed
+    }
+}
+
 static STOP: AtomicBool = AtomicBool::new(false);
 static LAST_SIGNAL: AtomicI32 = AtomicI32::new(0);
 
@@ -498,6 +565,23 @@ pub fn hwm_kb() -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pacer_skips_and_counts_missed_deadlines_without_bursting() {
+        let mut p = Pacer::new(1_000, 1_000);
+        // Work done before the next deadline (2000): no overrun.
+        assert_eq!(p.advance(1_500), 0);
+        assert_eq!(p.deadline(), 2_000);
+        // Done exactly at the next deadline (3000): that one is missed.
+        assert_eq!(p.advance(3_000), 1);
+        assert_eq!(p.deadline(), 4_000);
+        // A 3.5-period stall after the 4000 wake: 5000, 6000, 7000 missed.
+        assert_eq!(p.advance(7_500), 3);
+        assert_eq!(p.deadline(), 8_000);
+        assert_eq!(p.overruns(), 4);
+        // The schedule stays on the original grid.
+        assert_eq!(p.deadline() % 1_000, 0);
+    }
 
     #[test]
     fn thread_name_is_set_and_cut_to_15_bytes() {
