@@ -32,10 +32,12 @@ pub struct Args {
     /// `ahc` (adaptive hybrid control) or `ctc` (computed torque, the baseline).
     #[arg(long, default_value = "ahc")]
     controller: String,
-    /// `realtime` (both free-run at 1 kHz) or `lockstep` (deterministic, faster than real time).
+    /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle
+    /// paces the controller: each state is answered and applied in its own
+    /// period) or `lockstep` (deterministic, faster than real time).
     #[arg(long, default_value = "realtime")]
     mode: String,
-    /// Run length [s]: wall-clock in realtime, simulated in lockstep.
+    /// Run length [s]: wall-clock in realtime and paced, simulated in lockstep.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     duration: f64,
     /// Output directory (created).
@@ -370,13 +372,15 @@ fn print_summary(s: &Value, dir: &Path) {
 
 /// `(plant cpu, controller cpu)` on a machine with `cpus` CPUs. The
 /// controller takes the last CPU. Realtime: the plant takes the first, so
-/// the two 1 kHz loops never compete. Lockstep: the plant shares the
-/// controller's CPU — the two processes alternate and never run at once, and
-/// a wake-up on the same CPU avoids the cross-CPU wake-up (an IPI, slow in a
-/// VM): measured here 96× real time on one CPU against 16× on two.
-fn cpu_placement(cpus: usize, lockstep: bool) -> (usize, usize) {
+/// the two 1 kHz loops never compete. Lockstep and paced: the plant shares
+/// the controller's CPU — the two processes alternate and never run at once,
+/// and a wake-up on the same CPU avoids the cross-CPU wake-up (an IPI, slow
+/// in a VM): measured here 96× real time on one CPU against 16× on two in
+/// lockstep, and a paced round trip p50 of 64–69 µs on one CPU against
+/// 94–100 µs on two (`omm run --mode paced --duration 10`, twice each).
+fn cpu_placement(cpus: usize, alternating: bool) -> (usize, usize) {
     let ctl = cpus.max(1) - 1;
-    let plant = if lockstep { ctl } else { 0 };
+    let plant = if alternating { ctl } else { 0 };
     (plant, ctl)
 }
 
@@ -388,10 +392,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             format!("'{}' is not one of ahc, ctc", args.controller),
         )
     })?;
-    if !matches!(args.mode.as_str(), "realtime" | "lockstep") {
+    if !matches!(args.mode.as_str(), "realtime" | "paced" | "lockstep") {
         return Err(CliError::arg(
             "--mode",
-            format!("'{}' is not one of realtime, lockstep", args.mode),
+            format!("'{}' is not one of realtime, paced, lockstep", args.mode),
         ));
     }
     if !(args.duration.is_finite() && args.duration > 0.0 && args.duration <= 1e6) {
@@ -434,7 +438,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     };
     let (plant_cpu, ctl_cpu) = cpu_placement(
         std::thread::available_parallelism().map_or(1, |n| n.get()),
-        args.mode == "lockstep",
+        args.mode != "realtime",
     );
     let plant_args = common(&[
         "--duration".into(),

@@ -35,7 +35,9 @@
 //! }
 //! ```
 //!
-//! # Per period (DESIGN.md sections 3 and 4)
+//! # Per period (docs/timing.md, docs/safety.md)
+//!
+//! Realtime and lockstep:
 //!
 //! 1. Take the newest command.
 //! 2. Judge it ([`judge`]): none, `Hold`, past `valid_until_ns` (realtime
@@ -48,6 +50,15 @@
 //!    seq 1), `stamp_ns` = `CLOCK_MONOTONIC` now, `applied_command_seq` = the
 //!    seq of the command obeyed during that step (also a `Hold`), 0 when none
 //!    was (no command, stale, invalid, lockstep timeout).
+//!
+//! Paced (the bridge's cycle paces the controller): at each deadline
+//! [`Backend::read`] and publish state `k`; wait for the command answering
+//! `k` until `deadline_ns` after the period's start; judge the command in
+//! force (the answer, or — when it is late — the last command received, while
+//! it is valid; else the safe state) and [`Backend::write`] it, then
+//! [`Backend::advance`]. The backend sees the same call sequence as in the
+//! other modes; only the instants differ: `read` at the period's start,
+//! `write` as soon as the answer is in.
 //!
 //! # Modes
 //!
@@ -67,6 +78,22 @@
 //!   the command service has no publisher (the controller left), the plant
 //!   pauses — simulated time stands still, nothing is counted — and
 //!   re-publishes its current state when a controller (re)appears.
+//! * [`Mode::Paced`]: free-runs on absolute deadlines like realtime, and
+//!   acts on the state of the same period: sense → controller → actuate
+//!   inside one period, as a motor-driver bus cycle does. A period whose
+//!   answer misses `deadline_ns` counts in `late_answers` (a controller was
+//!   connected) or `unanswered_periods` (none was).
+//!
+//! Overruns follow the one definition of [`rt::Pacer`] in every
+//! free-running mode.
+//!
+//! # Sense-to-actuate delay
+//!
+//! One definition in every mode: from the `stamp_ns` of the state a command
+//! answers to the moment that command is first handed to
+//! [`Backend::write`] (`sense_to_actuate` histogram in the summary).
+//! Realtime: up to a period or more (the command waits for the plant's next
+//! tick); paced and lockstep: about one IPC round trip plus the compute.
 //!
 //! # Round trip
 //!
@@ -206,20 +233,24 @@ impl Backend for SimBackend {
     }
 }
 
-/// Timing mode (DESIGN.md section 3).
+/// Timing mode (docs/timing.md).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
     /// Free-run at the period on absolute deadlines.
     Realtime,
+    /// Free-run at the period; publish state k, wait for its command until
+    /// the deadline, apply it in the same period.
+    Paced,
     /// Publish state k, wait for the command for state k, step.
     Lockstep,
 }
 
 impl Mode {
-    /// `realtime` or `lockstep`.
+    /// `realtime`, `paced` or `lockstep`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "realtime" => Some(Self::Realtime),
+            "paced" => Some(Self::Paced),
             "lockstep" => Some(Self::Lockstep),
             _ => None,
         }
@@ -229,6 +260,7 @@ impl Mode {
     pub fn name(self) -> &'static str {
         match self {
             Self::Realtime => "realtime",
+            Self::Paced => "paced",
             Self::Lockstep => "lockstep",
         }
     }
@@ -249,7 +281,17 @@ pub struct BridgeConfig {
     /// Lockstep: wall-clock wait for the command of each state [ns]
     /// (default 1_000_000_000); ≥ 1_000.
     pub lockstep_timeout_ns: u64,
+    /// Paced: the latest instant, after the start of a period, at which the
+    /// answer to that period's state is still applied in the same period
+    /// [ns] (default [`DEFAULT_DEADLINE_NS`]); 1_000..`period_ns`.
+    pub deadline_ns: u64,
 }
+
+/// Default paced deadline [ns]: half the default period. Measured here
+/// (`omm bench`, docs/timing.md): the paced round trip is well under it
+/// at p99.9 on an idle VM, and the other half of the period is left for the
+/// drive write and bus latency of a hardware bridge.
+pub const DEFAULT_DEADLINE_NS: u64 = 500_000;
 
 impl BridgeConfig {
     /// The defaults for `robot`.
@@ -260,6 +302,7 @@ impl BridgeConfig {
             period_ns: 1_000_000,
             duration_ns: None,
             lockstep_timeout_ns: 1_000_000_000,
+            deadline_ns: DEFAULT_DEADLINE_NS,
         }
     }
 
@@ -271,6 +314,12 @@ impl BridgeConfig {
             return Err(BridgeError::Config(format!(
                 "period_ns = {} must be in 10000..=100000000",
                 self.period_ns
+            )));
+        }
+        if self.mode == Mode::Paced && !(1_000..self.period_ns).contains(&self.deadline_ns) {
+            return Err(BridgeError::Config(format!(
+                "deadline_ns = {} must be in 1000..{} (inside the period)",
+                self.deadline_ns, self.period_ns
             )));
         }
         if self.lockstep_timeout_ns < 1_000 {
@@ -399,6 +448,13 @@ impl StampRing {
         self.last
     }
 
+    /// The publish stamp of state `seq`, if it is still in the ring.
+    /// Real-time safe.
+    pub fn stamp(&self, seq: u64) -> Option<u64> {
+        let i = (seq & self.mask) as usize;
+        (seq != 0 && self.seq[i] == seq).then_some(self.stamp[i])
+    }
+
     /// Links a command for `state_seq` received at `now_ns`. Real-time safe.
     pub fn link(&mut self, state_seq: u64, now_ns: u64) -> Link {
         if state_seq == 0 || state_seq > self.last {
@@ -422,8 +478,14 @@ pub struct BridgeStats {
     /// Periods executed (realtime: ticks; lockstep: states answered by a
     /// command or a timeout).
     pub cycles: u64,
-    /// Realtime: missed periods, skipped (never caught up).
+    /// Realtime and paced: missed deadlines, skipped (never caught up; the
+    /// definition of [`rt::Pacer`]).
     pub overruns: u64,
+    /// Paced: periods whose answer missed the deadline while a controller
+    /// was connected (the last command stayed in force while valid).
+    pub late_answers: u64,
+    /// Paced: periods without an answer because no controller was connected.
+    pub unanswered_periods: u64,
     /// Periods run in the safe state (any reason).
     pub safe_state_cycles: u64,
     /// Periods in which the command in force was past its `valid_until_ns`.
@@ -461,10 +523,15 @@ pub struct BridgeReport {
     pub robot: String,
     /// Period [ns].
     pub period_ns: u64,
+    /// Paced deadline [ns] (configured; used in paced mode only).
+    pub deadline_ns: u64,
     /// The counters.
     pub stats: BridgeStats,
     /// Round trip: state publish → its first command received [ns].
     pub round_trip: LatencyHistogram,
+    /// Sense to actuate: a state's `stamp_ns` → the first write of the
+    /// command that answers it [ns].
+    pub sense_to_actuate: LatencyHistogram,
     /// Backend time at the end [s] (`sim_time_ns` of the last state).
     pub sim_time_s: f64,
     /// Wall time of the loop [s].
@@ -536,6 +603,9 @@ pub struct Bridge<B: Backend> {
     ring: StampRing,
     stats: BridgeStats,
     round_trip: LatencyHistogram,
+    sense_to_actuate: LatencyHistogram,
+    /// Seq of the last command handed to the backend (0: none yet).
+    last_written_seq: u64,
     // Declared last: dropped after the ports.
     _state_ch: Channel<PlantState>,
     _cmd_ch: Channel<Command>,
@@ -595,6 +665,8 @@ impl<B: Backend> Bridge<B> {
             ring: StampRing::new(RING),
             stats: BridgeStats::default(),
             round_trip: LatencyHistogram::new(),
+            sense_to_actuate: LatencyHistogram::new(),
+            last_written_seq: 0,
             _state_ch: state_ch,
             _cmd_ch: cmd_ch,
             _node: node,
@@ -619,6 +691,7 @@ impl<B: Backend> Bridge<B> {
         let t0 = monotonic_ns();
         match self.cfg.mode {
             Mode::Realtime => self.run_realtime(stop),
+            Mode::Paced => self.run_paced(stop),
             Mode::Lockstep => self.run_lockstep(stop),
         }
         let wall_ns = monotonic_ns().saturating_sub(t0);
@@ -627,8 +700,10 @@ impl<B: Backend> Bridge<B> {
             mode: self.cfg.mode,
             robot: self.cfg.robot.clone(),
             period_ns: self.cfg.period_ns,
+            deadline_ns: self.cfg.deadline_ns,
             stats: self.stats,
             round_trip: self.round_trip,
+            sense_to_actuate: self.sense_to_actuate,
             sim_time_s: self.state.sim_time_ns as f64 * 1e-9,
             wall_s: wall_ns as f64 * 1e-9,
         }
@@ -700,15 +775,40 @@ impl<B: Backend> Bridge<B> {
         }
     }
 
-    fn step(&mut self, act: &Actuation, applied: u64, safe: bool) {
+    /// Writes the actuation and advances the backend one period; the first
+    /// write of each command records its sense-to-actuate delay.
+    fn actuate(&mut self, act: &Actuation, cmd: Option<&Command>, safe: bool) {
+        if let Some(c) = cmd.filter(|c| !safe && c.seq != self.last_written_seq) {
+            self.last_written_seq = c.seq;
+            if let Some(stamp) = self.ring.stamp(c.state_seq) {
+                self.sense_to_actuate
+                    .record(monotonic_ns().saturating_sub(stamp));
+            }
+        }
         self.backend.write(act);
         self.backend.advance(self.cfg.period_ns);
+    }
+
+    /// Realtime and lockstep: actuate, then sense and publish.
+    fn step(&mut self, act: &Actuation, cmd: Option<&Command>, applied: u64, safe: bool) {
+        self.actuate(act, cmd, safe);
         self.publish(applied, safe);
         self.stats.cycles += 1;
     }
 
+    /// Takes every command received so far (newest wins) into `last_cmd`;
+    /// true when one of them answers state `k`. Real-time safe.
+    fn take_commands(&mut self, k: u64, now_ns: u64) -> bool {
+        let Some(cmd) = self.cmd_rx.newest() else {
+            return false;
+        };
+        self.on_command(&cmd, now_ns);
+        // Newest wins (a restarted controller starts again at seq 1).
+        self.last_cmd = Some(cmd);
+        cmd.state_seq == k
+    }
+
     fn run_realtime(&mut self, stop: &impl Fn() -> bool) {
-        let period = self.cfg.period_ns;
         // The initial state (seq 1), no command applied yet.
         self.publish(0, true);
         let start = monotonic_ns();
@@ -716,28 +816,79 @@ impl<B: Backend> Bridge<B> {
             .cfg
             .duration_ns
             .map_or(u64::MAX, |d| start.saturating_add(d));
-        let mut next = start + period;
+        let mut pacer = rt::Pacer::new(start + self.cfg.period_ns, self.cfg.period_ns);
         while !stop() {
-            rt::sleep_until(next);
+            pacer.sleep();
             let now = monotonic_ns();
             if now >= end {
                 break;
             }
-            if now >= next + period {
-                let missed = (now - next) / period;
-                self.stats.overruns += missed;
-                next += missed * period;
-            }
-            next += period;
-            if let Some(cmd) = self.cmd_rx.newest() {
-                self.on_command(&cmd, now);
-                // Newest wins (a restarted controller starts again at seq 1).
-                self.last_cmd = Some(cmd);
-            }
+            // This mode reads the newest command each tick instead of
+            // waiting on its event: consume the events, or the socket's
+            // queue fills and every notify of the controller fails.
+            self.cmd_rx.drain_events();
+            self.take_commands(0, now);
             let cmd = self.last_cmd;
             let verdict = judge(cmd.as_ref(), now, true);
             let (act, applied, safe) = self.decide(cmd.as_ref(), verdict);
-            self.step(&act, applied, safe);
+            self.step(&act, cmd.as_ref(), applied, safe);
+            pacer.advance(monotonic_ns());
+            self.stats.overruns = pacer.overruns();
+        }
+    }
+
+    /// Paced: sense and publish at each deadline, actuate as soon as the
+    /// answer is in (or at `deadline_ns` with the command in force).
+    fn run_paced(&mut self, stop: &impl Fn() -> bool) {
+        let period = self.cfg.period_ns;
+        let start = monotonic_ns();
+        let end = self
+            .cfg
+            .duration_ns
+            .map_or(u64::MAX, |d| start.saturating_add(d));
+        let mut pacer = rt::Pacer::new(start, period);
+        let (mut applied, mut safe) = (0, true);
+        while !stop() {
+            pacer.sleep();
+            let tick = pacer.deadline();
+            if monotonic_ns() >= end {
+                break;
+            }
+            self.cmd_rx.drain_events();
+            self.publish(applied, safe);
+            let k = self.state.seq;
+            let answered = self.wait_answer(k, tick.saturating_add(self.cfg.deadline_ns));
+            if !answered {
+                if self.controller_present() {
+                    self.stats.late_answers += 1;
+                } else {
+                    self.stats.unanswered_periods += 1;
+                }
+            }
+            let now = monotonic_ns();
+            let cmd = self.last_cmd;
+            let verdict = judge(cmd.as_ref(), now, true);
+            let (act, a, sf) = self.decide(cmd.as_ref(), verdict);
+            self.actuate(&act, cmd.as_ref(), sf);
+            (applied, safe) = (a, sf);
+            self.stats.cycles += 1;
+            pacer.advance(monotonic_ns());
+            self.stats.overruns = pacer.overruns();
+        }
+    }
+
+    /// Paced: waits until `until_ns` for the command answering state `k`;
+    /// every command received meanwhile becomes the one in force.
+    fn wait_answer(&mut self, k: u64, until_ns: u64) -> bool {
+        loop {
+            let now = monotonic_ns();
+            if self.take_commands(k, now) {
+                return true;
+            }
+            if now >= until_ns {
+                return false;
+            }
+            self.cmd_rx.wait(Duration::from_nanos(until_ns - now));
         }
     }
 
@@ -816,16 +967,17 @@ impl<B: Backend> Bridge<B> {
         self.publish(0, true);
         loop {
             let k = self.state.seq;
-            let (act, applied, safe) = match self.wait_command(k, stop) {
+            let (act, cmd, applied, safe) = match self.wait_command(k, stop) {
                 Err(()) => return,
                 Ok(Some(cmd)) => {
                     let verdict = judge(Some(&cmd), 0, false);
-                    self.decide(Some(&cmd), verdict)
+                    let (act, applied, safe) = self.decide(Some(&cmd), verdict);
+                    (act, Some(cmd), applied, safe)
                 }
                 Ok(None) => {
                     self.stats.lockstep_timeouts += 1;
                     self.stats.safe_state_cycles += 1;
-                    (Actuation::SAFE, 0, true)
+                    (Actuation::SAFE, None, 0, true)
                 }
             };
             if self.state.sim_time_ns >= end_sim {
@@ -833,7 +985,7 @@ impl<B: Backend> Bridge<B> {
                 self.stats.cycles += 1;
                 return;
             }
-            self.step(&act, applied, safe);
+            self.step(&act, cmd.as_ref(), applied, safe);
         }
     }
 }
@@ -850,6 +1002,9 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         "period_ns": r.period_ns,
         "cycles": s.cycles,
         "overruns": s.overruns,
+        "late_answers": s.late_answers,
+        "unanswered_periods": s.unanswered_periods,
+        "deadline_ns": r.deadline_ns,
         "safe_state_cycles": s.safe_state_cycles,
         "stale_commands": s.stale_commands,
         "hold_commands": s.hold_commands,
@@ -862,7 +1017,10 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         "peer_waits": s.peer_waits,
         "states_published": s.states_published,
         "send_errors": s.send_errors,
-        "latency_ns": { "round_trip": r.round_trip.percentiles() },
+        "latency_ns": {
+            "round_trip": r.round_trip.percentiles(),
+            "sense_to_actuate": r.sense_to_actuate.percentiles(),
+        },
         "sim_time_s": r.sim_time_s,
         "wall_s": r.wall_s,
     });
@@ -872,11 +1030,17 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         serde_json::to_string_pretty(&summary).unwrap() + "\n",
     )
     .map_err(|e| format!("{}: {e}", path.display()))?;
-    let hgrm = dir.join("round_trip.hgrm");
-    r.round_trip
-        .write_hgrm(&hgrm)
-        .map_err(|e| format!("{}: {e}", hgrm.display()))?;
-    Ok(vec![path.display().to_string(), hgrm.display().to_string()])
+    let mut files = vec![path.display().to_string()];
+    for (name, h) in [
+        ("round_trip", &r.round_trip),
+        ("sense_to_actuate", &r.sense_to_actuate),
+    ] {
+        let hgrm = dir.join(format!("{name}.hgrm"));
+        h.write_hgrm(&hgrm)
+            .map_err(|e| format!("{}: {e}", hgrm.display()))?;
+        files.push(hgrm.display().to_string());
+    }
+    Ok(files)
 }
 
 #[cfg(test)]

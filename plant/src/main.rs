@@ -3,14 +3,15 @@
 //! backend).
 //!
 //! ```text
-//! omm-plant [--robot NAME] [--scenario paper|FILE] [--mode realtime|lockstep]
+//! omm-plant [--robot NAME] [--scenario paper|FILE] [--mode realtime|paced|lockstep]
 //!           [--duration S] [--out DIR] [--cpu N] [--priority P]
-//!           [--lockstep-timeout S]
+//!           [--lockstep-timeout S] [--deadline-us US]
 //! ```
 //!
 //! `--duration` is simulated seconds in lockstep and wall seconds in
-//! realtime; without it the plant runs until SIGINT/SIGTERM. On exit it
-//! writes `DIR/plant/summary.json` and `DIR/plant/round_trip.hgrm` and exits
+//! realtime and paced; without it the plant runs until SIGINT/SIGTERM. On
+//! exit it writes `DIR/plant/summary.json`, `DIR/plant/round_trip.hgrm` and
+//! `DIR/plant/sense_to_actuate.hgrm` and exits
 //! 0. Bad arguments or a bad scenario: one line on stderr naming the argument
 //! or field, exit status 2; a failure at start-up (IPC): exit status 1.
 
@@ -33,10 +34,16 @@ struct Args {
     /// `[initial]` and `period_s` are used).
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `realtime` (free-run at 1 kHz) or `lockstep` (one step per command).
+    /// `realtime` (free-run at 1 kHz), `paced` (free-run; each period waits
+    /// for the answer to its state and applies it in the same period) or
+    /// `lockstep` (one step per command).
     #[arg(long, default_value = "realtime")]
     mode: String,
-    /// Run length [s]: simulated in lockstep, wall-clock in realtime
+    /// Paced: deadline inside the period for the answer to its state [µs]
+    /// (later answers count as late; the last command stays in force while valid).
+    #[arg(long, default_value_t = bridge::DEFAULT_DEADLINE_NS as f64 / 1000.0)]
+    deadline_us: f64,
+    /// Run length [s]: simulated in lockstep, wall-clock in realtime and paced
     /// (default: until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
@@ -66,7 +73,7 @@ fn main() -> ExitCode {
     };
     let Some(mode) = Mode::parse(&args.mode) else {
         return usage(format!(
-            "--mode: '{}' is not one of realtime, lockstep",
+            "--mode: '{}' is not one of realtime, paced, lockstep",
             args.mode
         ));
     };
@@ -105,6 +112,14 @@ fn main() -> ExitCode {
     cfg.period_ns = (scenario.period_s * 1e9).round() as u64;
     cfg.duration_ns = duration_ns;
     cfg.lockstep_timeout_ns = (args.lockstep_timeout * 1e9).round() as u64;
+    let period_us = cfg.period_ns as f64 / 1000.0;
+    if !(args.deadline_us.is_finite() && args.deadline_us >= 1.0 && args.deadline_us < period_us) {
+        return usage(format!(
+            "--deadline-us: {} must be in [1, {period_us}) µs (inside the period)",
+            args.deadline_us
+        ));
+    }
+    cfg.deadline_ns = (args.deadline_us * 1000.0).round() as u64;
     if let Err(e) = std::fs::create_dir_all(args.out.join("plant")) {
         return usage(format!("--out: {}: {e}", args.out.display()));
     }
@@ -144,13 +159,16 @@ fn main() -> ExitCode {
         Ok(paths) => {
             let s = &result.stats;
             eprintln!(
-                "omm-plant: {} cycles, {} overruns, {} safe-state cycles, {} commands ({} unmatched), {} lockstep timeouts; {:.3} s simulated in {:.3} s",
+                "omm-plant: {} cycles, {} overruns, {} safe-state cycles, {} commands ({} unmatched), {} lockstep timeouts, {} late answers; sense-to-actuate p50 {} µs, p99 {} µs; {:.3} s simulated in {:.3} s",
                 s.cycles,
                 s.overruns,
                 s.safe_state_cycles,
                 s.commands_received,
                 s.unmatched_commands,
                 s.lockstep_timeouts,
+                s.late_answers,
+                result.sense_to_actuate.percentiles().p50 / 1000,
+                result.sense_to_actuate.percentiles().p99 / 1000,
                 result.sim_time_s,
                 result.wall_s
             );

@@ -302,16 +302,17 @@ fn ping(args: &Args) -> Result<(), String> {
     let period_ns = args.period_us * 1000;
     let start = monotonic_ns();
     let end = start + (args.duration * 1e9) as u64;
-    let mut next = start;
+    // Paced: the schedule and overrun definition of every omm loop.
+    let mut pacer = rt::Pacer::new(start + period_ns, period_ns.max(1));
     let (mut round_trips, mut timeouts, mut failed_sends) = (0u64, 0u64, 0u64);
+    let mut first = true;
     while !rt::stop_requested() {
         if period_ns > 0 {
-            next += period_ns;
-            rt::sleep_until(next);
-            let now = monotonic_ns();
-            if now >= next + period_ns {
-                next += (now - next) / period_ns * period_ns; // skip missed periods
+            if !first {
+                pacer.advance(monotonic_ns());
             }
+            first = false;
+            pacer.sleep();
         }
         s.seq += 1;
         s.sim_time_ns += 1_000_000;
@@ -346,6 +347,7 @@ fn ping(args: &Args) -> Result<(), String> {
         "round_trips": round_trips,
         "timeouts": timeouts,
         "failed_sends": failed_sends,
+        "overruns": pacer.overruns(),
         "pong": { "cpu": args.cpu, "priority": args.priority },
         "ping": { "cpu": plant_cpu, "priority": plant_priority, "rt": report },
         "latency_ns": { "round_trip": p },
