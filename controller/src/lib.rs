@@ -9,9 +9,10 @@
 //! * [`safety`]: the Run/Hold state machine of DESIGN.md section 4.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
-//! * [`alloc_count`]: the counting global allocator of the binary.
+//! * [`alloc_count`]: the counting global allocator of the binary
+//!   (re-exported from `omm_shared`, which the plant shares).
 
-pub mod alloc_count;
+pub use omm_shared::alloc_count;
 pub mod config;
 pub mod law;
 pub mod rbf;

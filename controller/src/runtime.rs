@@ -27,13 +27,13 @@
 //! take no lock, format and log nothing (checked by the counting allocator
 //! over ≥ 20 000 cycles with IPC in `tests/tests/controller_process.rs`).
 
-use crate::alloc_count::{self, AllocStats};
 use crate::law::ArmLaw;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use omm_shared::abi::{
     Command, ControllerStatus, PlantState, CONTROLLER_AHC, CONTROLLER_CTC, HOLD_NON_FINITE,
     HOLD_SHUTDOWN, MODE_HOLD,
 };
+use omm_shared::alloc_count::{AllocStats, LoopCounter};
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
 use omm_shared::rt::Pacer;
@@ -398,9 +398,7 @@ pub struct Controller<P: Ports, C: Clock> {
     compute_last: u64,
     compute_max: u64,
     wake_max: u64,
-    alloc_armed: bool,
-    alloc_base: AllocStats,
-    alloc_total: AllocStats,
+    alloc: LoopCounter,
     first_sim_s: Option<f64>,
     last_sim_s: f64,
     loop_start_ns: u64,
@@ -465,9 +463,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             compute_last: 0,
             compute_max: 0,
             wake_max: 0,
-            alloc_armed: false,
-            alloc_base: AllocStats::default(),
-            alloc_total: AllocStats::default(),
+            alloc: LoopCounter::new(cfg.alloc_warmup_cycles),
             first_sim_s: None,
             last_sim_s: 0.0,
             loop_start_ns: 0,
@@ -649,13 +645,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     #[inline]
     fn after_cycle(&mut self, now_ns: u64) {
         self.stats.cycles += 1;
-        if self.alloc_armed {
-            self.stats.armed_cycles += 1;
-        } else if self.stats.cycles >= self.cfg.alloc_warmup_cycles {
-            self.alloc_base = alloc_count::stats();
-            alloc_count::arm();
-            self.alloc_armed = true;
-        }
+        self.alloc.cycle_done();
+        self.stats.armed_cycles = self.alloc.armed_cycles();
         if let Some(h) = self.hlog.as_mut() {
             h.tick(now_ns);
         }
@@ -704,13 +695,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     }
 
     fn end(&mut self, reason: StopReason) -> StopReason {
-        if self.alloc_armed {
-            alloc_count::disarm();
-            self.alloc_armed = false;
-            let now = alloc_count::stats();
-            self.alloc_total.count += now.count.saturating_sub(self.alloc_base.count);
-            self.alloc_total.bytes += now.bytes.saturating_sub(self.alloc_base.bytes);
-        }
+        self.alloc.stop();
         self.loop_end_ns = self.clock.now_ns();
         self.stop_reason = reason;
         reason
@@ -872,7 +857,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             seq_gaps: c.seq_gaps,
             states_received: c.states,
             seq_resets: c.seq_resets,
-            loop_allocations: self.alloc_total,
+            loop_allocations: self.alloc.total(),
             tracking: self.tracking.finish().into(),
             latency_ns: LatencySummary {
                 wake: h.wake.percentiles(),

@@ -119,6 +119,7 @@ use omm_shared::abi::{
     command_service, qos, state_service, Command, PlantState, MODE_HOLD, MODE_RUN,
     STATUS_SAFE_STATE, STATUS_SIMULATED,
 };
+use omm_shared::alloc_count::{self, AllocStats, LoopCounter};
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Sender};
 use omm_shared::latency::LatencyHistogram;
 use omm_shared::rt;
@@ -285,6 +286,10 @@ pub struct BridgeConfig {
     /// answer to that period's state is still applied in the same period
     /// [ns] (default [`DEFAULT_DEADLINE_NS`]); 1_000..`period_ns`.
     pub deadline_ns: u64,
+    /// Cycles before the loop's allocation counter is armed (default 1000;
+    /// the first sends after a peer connects allocate). Counting needs
+    /// [`alloc_count::CountingAlloc`] as the process's global allocator.
+    pub alloc_warmup_cycles: u64,
 }
 
 /// Default paced deadline [ns]: half the default period. Measured here
@@ -303,6 +308,7 @@ impl BridgeConfig {
             duration_ns: None,
             lockstep_timeout_ns: 1_000_000_000,
             deadline_ns: DEFAULT_DEADLINE_NS,
+            alloc_warmup_cycles: 1_000,
         }
     }
 
@@ -532,6 +538,13 @@ pub struct BridgeReport {
     /// Sense to actuate: a state's `stamp_ns` → the first write of the
     /// command that answers it [ns].
     pub sense_to_actuate: LatencyHistogram,
+    /// Allocations of the loop thread after the warm-up.
+    pub loop_allocations: AllocStats,
+    /// Cycles run with the allocation counter armed.
+    pub armed_cycles: u64,
+    /// True when the counting allocator is installed (else the count is
+    /// not a proof).
+    pub counting_active: bool,
     /// Backend time at the end [s] (`sim_time_ns` of the last state).
     pub sim_time_s: f64,
     /// Wall time of the loop [s].
@@ -604,6 +617,8 @@ pub struct Bridge<B: Backend> {
     stats: BridgeStats,
     round_trip: LatencyHistogram,
     sense_to_actuate: LatencyHistogram,
+    alloc: LoopCounter,
+    counting_active: bool,
     /// Seq of the last command handed to the backend (0: none yet).
     last_written_seq: u64,
     // Declared last: dropped after the ports.
@@ -654,6 +669,7 @@ impl<B: Backend> Bridge<B> {
             return Err(BridgeError::PlantRunning(cfg.robot.clone()));
         }
         let cmd_rx = cmd_ch.receiver()?;
+        let alloc = LoopCounter::new(cfg.alloc_warmup_cycles);
         Ok(Self {
             cfg,
             backend,
@@ -666,6 +682,8 @@ impl<B: Backend> Bridge<B> {
             stats: BridgeStats::default(),
             round_trip: LatencyHistogram::new(),
             sense_to_actuate: LatencyHistogram::new(),
+            alloc,
+            counting_active: alloc_count::counting_active(),
             last_written_seq: 0,
             _state_ch: state_ch,
             _cmd_ch: cmd_ch,
@@ -694,6 +712,7 @@ impl<B: Backend> Bridge<B> {
             Mode::Paced => self.run_paced(stop),
             Mode::Lockstep => self.run_lockstep(stop),
         }
+        self.alloc.stop();
         let wall_ns = monotonic_ns().saturating_sub(t0);
         self.backend.write(&Actuation::SAFE);
         BridgeReport {
@@ -704,6 +723,9 @@ impl<B: Backend> Bridge<B> {
             stats: self.stats,
             round_trip: self.round_trip,
             sense_to_actuate: self.sense_to_actuate,
+            loop_allocations: self.alloc.total(),
+            armed_cycles: self.alloc.armed_cycles(),
+            counting_active: self.counting_active,
             sim_time_s: self.state.sim_time_ns as f64 * 1e-9,
             wall_s: wall_ns as f64 * 1e-9,
         }
@@ -794,6 +816,7 @@ impl<B: Backend> Bridge<B> {
         self.actuate(act, cmd, safe);
         self.publish(applied, safe);
         self.stats.cycles += 1;
+        self.alloc.cycle_done();
     }
 
     /// Takes every command received so far (newest wins) into `last_cmd`;
@@ -872,6 +895,7 @@ impl<B: Backend> Bridge<B> {
             self.actuate(&act, cmd.as_ref(), sf);
             (applied, safe) = (a, sf);
             self.stats.cycles += 1;
+            self.alloc.cycle_done();
             pacer.advance(monotonic_ns());
             self.stats.overruns = pacer.overruns();
         }
@@ -1016,6 +1040,12 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         "lockstep_timeouts": s.lockstep_timeouts,
         "peer_waits": s.peer_waits,
         "states_published": s.states_published,
+        "loop_allocations": {
+            "count": r.loop_allocations.count,
+            "bytes": r.loop_allocations.bytes,
+            "armed_cycles": r.armed_cycles,
+            "counting_active": r.counting_active,
+        },
         "send_errors": s.send_errors,
         "latency_ns": {
             "round_trip": r.round_trip.percentiles(),

@@ -17,10 +17,16 @@
 
 use clap::Parser;
 use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
+use omm_shared::alloc_count::CountingAlloc;
 use omm_shared::rt;
 use omm_shared::scenario::Scenario;
 use std::path::PathBuf;
 use std::process::ExitCode;
+
+/// Counts the loop thread's allocations once armed (reported in
+/// `plant/summary.json` as `loop_allocations`).
+#[global_allocator]
+static ALLOC: CountingAlloc = CountingAlloc;
 
 /// The simulated omnidirectional mobile manipulator, publishing
 /// `omm/<robot>/state` and obeying `omm/<robot>/command` (ABI v1).

@@ -4,6 +4,7 @@
 //! (trajectory, friction, disturbance) and the ABI v1 sample types.
 
 pub mod abi;
+pub mod alloc_count;
 pub mod cli;
 pub mod dynamics;
 pub mod ipc;

@@ -1,8 +1,9 @@
 //! An allocation-counting global allocator: the proof that the loop does not
 //! allocate.
 //!
-//! The `omm-controller` binary installs [`CountingAlloc`] as its
-//! `#[global_allocator]` (always: the cost is one thread-local flag test per
+//! The `omm-controller` and `omm-plant` binaries (and any bridge built on
+//! the bridge runtime that wants the proof) install [`CountingAlloc`] as
+//! their `#[global_allocator]` (always: the cost is one thread-local flag test per
 //! allocation, plus two relaxed atomic adds while armed). The loop thread
 //! calls [`arm`] after its warm-up and [`disarm`] when the loop ends; every
 //! `alloc`, `alloc_zeroed` and `realloc` made **by an armed thread** is
@@ -106,4 +107,68 @@ pub fn counting_active() -> bool {
     let active = stats().count > 0;
     reset();
     active
+}
+
+/// The loop's allocation proof: arms the calling thread after `warmup`
+/// cycles, and sums what armed threads allocate until [`LoopCounter::stop`].
+/// Can be started again (a second run of the same loop keeps adding up).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LoopCounter {
+    warmup: u64,
+    cycles: u64,
+    armed: bool,
+    armed_cycles: u64,
+    base: AllocStats,
+    total: AllocStats,
+}
+
+impl LoopCounter {
+    /// Arms after `warmup_cycles` cycles (warm-up covers the first sends
+    /// after a peer connects, which set up the connection and allocate).
+    pub fn new(warmup_cycles: u64) -> Self {
+        Self {
+            warmup: warmup_cycles,
+            ..Self::default()
+        }
+    }
+
+    /// Call once at the end of each cycle. Real-time safe.
+    #[inline]
+    pub fn cycle_done(&mut self) {
+        self.cycles += 1;
+        if self.armed {
+            self.armed_cycles += 1;
+        } else if self.cycles >= self.warmup {
+            self.base = stats();
+            arm();
+            self.armed = true;
+        }
+    }
+
+    /// Disarms and adds what was allocated since arming. Call when the loop
+    /// ends, before anything that allocates.
+    pub fn stop(&mut self) {
+        if self.armed {
+            disarm();
+            self.armed = false;
+            let now = stats();
+            self.total.count += now.count.saturating_sub(self.base.count);
+            self.total.bytes += now.bytes.saturating_sub(self.base.bytes);
+        }
+    }
+
+    /// True while armed.
+    pub fn armed(&self) -> bool {
+        self.armed
+    }
+
+    /// Cycles completed while armed.
+    pub fn armed_cycles(&self) -> u64 {
+        self.armed_cycles
+    }
+
+    /// Allocations while armed (complete after [`LoopCounter::stop`]).
+    pub fn total(&self) -> AllocStats {
+        self.total
+    }
 }
