@@ -22,8 +22,15 @@ from ``omm-controller``. The semantics are those of the Rust bridge runtime
   ``applied_command_seq`` the command obeyed during the step (also a Hold),
   0 if none.
 * ``--mode realtime``: 1 kHz on absolute deadlines (``time.sleep`` to the
-  deadline, optionally a busy-wait tail ``--spin-us``); a late wake-up skips
-  the missed periods and counts them as overruns, it never bursts.
+  deadline, optionally a busy-wait tail ``--spin-us``). Overruns as in every
+  omm loop: a deadline that has passed when the period's work is done is
+  skipped and counted, never caught up (no burst).
+* ``--mode paced``: the bridge's cycle paces the controller. At each deadline
+  read the sensors and publish state k, wait until ``--deadline-us`` after
+  the period's start for the command answering k (by polling: the Python
+  binding's timed wait has jiffy granularity), then write the command in
+  force in the same period: the answer, or, when it is late, the last
+  command while it is valid (else safe state). Late answers are counted.
 * ``--mode lockstep``: publish state k, wait for the command with
   ``state_seq == k`` (woken by the command event), step, publish k+1.
   Without an answer the bridge pauses (simulated time stands still) and
@@ -293,6 +300,7 @@ class Bridge:
         self.c = dict(
             cycles=0,
             overruns=0,
+            late_answers=0,
             states_published=0,
             republished=0,
             commands_received=0,
@@ -456,17 +464,13 @@ class Bridge:
             now = now_ns()
             if end is not None and now >= end:
                 break
-            if now >= nxt + period:  # skip missed periods, never burst
-                missed = (now - nxt) // period
-                self.c["overruns"] += missed
-                nxt += missed * period
-            nxt += period
             cmd = self.newest_command()
             if cmd is not None and self.link(cmd, now):
                 self.last_cmd = cmd
             self.drain_events()
             cmd = self.last_cmd
             self.step(*self.decide(cmd, judge(cmd, now, True)))
+            nxt = self.next_deadline(nxt)
 
     def wait_answer(self, k: int):
         """Lockstep: the command for state k, or None if stopped."""
@@ -492,6 +496,51 @@ class Bridge:
                 time.sleep(0.001)
         return None
 
+    def run_paced(self) -> None:
+        period = self.period_ns
+        deadline = int(self.args.deadline_us * 1000)
+        start = now_ns()
+        end = start + int(self.args.duration * 1e9) if self.args.duration else None
+        tick = start
+        applied, safe = 0, True
+        while not self.stop:
+            self.sleep_until(tick)
+            if end is not None and now_ns() >= end:
+                break
+            self.drain_events()
+            self.publish(applied, safe)
+            k = self.state.seq
+            until = tick + deadline
+            answered = False
+            while not answered:
+                cmd = self.newest_command()
+                if cmd is not None and self.link(cmd, now_ns()):
+                    self.last_cmd = cmd
+                    answered = cmd.state_seq == k
+                if now_ns() >= until:
+                    break
+            if not answered:
+                self.c["late_answers"] += 1
+            cmd = self.last_cmd
+            wheel, torque, applied, safe = self.decide(cmd, judge(cmd, now_ns(), True))
+            self.backend.write_actuators(wheel, torque)
+            self.backend.advance(period * 1e-9)
+            self.c["cycles"] += 1
+            tick = self.next_deadline(tick)
+
+    def next_deadline(self, deadline: int) -> int:
+        """The deadline after ``deadline``, skipping (and counting as
+        overruns) those already passed: the one overrun definition of every
+        omm loop."""
+        period = self.period_ns
+        nxt = deadline + period
+        now = now_ns()
+        if now >= nxt:
+            missed = (now - nxt) // period + 1
+            self.c["overruns"] += missed
+            nxt += missed * period
+        return nxt
+
     def run_lockstep(self) -> None:
         end_sim = int(self.args.duration * 1e9) if self.args.duration else None
         self.publish(0, True)
@@ -508,6 +557,8 @@ class Bridge:
         try:
             if self.args.mode == "realtime":
                 self.run_realtime()
+            elif self.args.mode == "paced":
+                self.run_paced()
             else:
                 self.run_lockstep()
         finally:
@@ -619,7 +670,9 @@ def parse_args(argv):
         prog="bridge.py", description="omm ABI v1 bridge in Python (iceoryx2 0.9.3)"
     )
     p.add_argument("--robot", default=omm_abi.DEFAULT_ROBOT, help="robot name in omm/<robot>/... (default robot0)")
-    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--mode", choices=("realtime", "paced", "lockstep"), default="realtime")
+    p.add_argument("--deadline-us", type=float, default=500.0,
+                   help="paced: deadline inside the period for the answer to its state [µs] (default 500)")
     p.add_argument("--duration", type=float, default=None,
                    help="run length [s]: wall-clock in realtime, simulated in lockstep (default: until SIGINT/SIGTERM)")
     p.add_argument("--period-us", type=int, default=1000, help="period [µs] (default 1000 = 1 kHz)")
@@ -639,6 +692,8 @@ def parse_args(argv):
         p.error(f"--robot: {e}")
     if not 10 <= a.period_us <= 100_000:
         p.error(f"--period-us: {a.period_us} must be in 10..=100000")
+    if not 1 <= a.deadline_us < a.period_us:
+        p.error(f"--deadline-us: {a.deadline_us} must be in [1, {a.period_us}) µs (inside the period)")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):
         p.error(f"--duration: {a.duration} must be > 0")
     if not 0 <= a.priority <= 99:

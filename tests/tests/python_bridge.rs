@@ -537,3 +537,61 @@ fn c_bridge_skeleton_compiles_against_omm_abi_h() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// Paced: the Python bridge's cycle paces `omm-controller`; the answers
+/// come back inside the period and are applied in it (late ones counted).
+#[test]
+fn python_bridge_paced_paces_the_controller() {
+    // The venv first: nothing timed runs while pip installs.
+    let _ = python();
+    let iso = Isolation::new("pypc");
+    let dir = temp_dir(&format!("pybridge-pc-{}", iso.robot));
+    let out = dir.join("out");
+    let rep_path = dir.join("bridge.json");
+    // A Python loop on a shared 2-core VM misses deadlines; with 3-period
+    // timeouts each miss would be a Hold. 50 periods keep the law running,
+    // so the test checks the pacing, not the VM.
+    let cfg = dir.join("controller.toml");
+    std::fs::write(
+        &cfg,
+        "state_timeout_periods = 50\ncommand_validity_periods = 50\n",
+    )
+    .unwrap();
+    let cfg = cfg.display().to_string();
+    let mut c = controller(
+        &iso,
+        "paced",
+        &out,
+        &dir.join("controller.log"),
+        &["--config", &cfg, "--duration", "4"],
+    );
+    let mut b = bridge(
+        &iso,
+        "paced",
+        &rep_path,
+        &dir.join("bridge.log"),
+        &["--duration", "5"],
+    );
+    let st = c.wait(Duration::from_secs(60));
+    assert!(st.success(), "controller: {st}\n{}", c.output());
+    let st = b.wait(Duration::from_secs(60));
+    assert!(st.success(), "bridge: {st}\n{}", b.output());
+    let rep = read_json(&rep_path);
+    check_report(&rep, "paced bridge");
+    assert_eq!(rep["mode"], "paced");
+    // Every period published one state (cycles + the skipped ones).
+    assert_eq!(
+        u(&rep, "states_published"),
+        u(&rep, "cycles"),
+        "paced publishes once per executed period: {rep}"
+    );
+    // Answers: all but the late ones (the bridge runs one second past the
+    // controller, so those periods count as late too).
+    let answered = u(&rep, "answered_states");
+    let late = u(&rep, "late_answers");
+    assert!(answered >= 1_000, "{rep}");
+    assert!(answered + late >= u(&rep, "cycles"), "{rep}");
+    let cs = read_json(&out.join("controller").join("summary.json"));
+    assert_eq!(cs["mode"], "paced");
+    assert!(u(&cs, "law_updates") >= 1_000, "{cs}");
+}
