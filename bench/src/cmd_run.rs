@@ -35,7 +35,9 @@ pub struct Args {
     /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle
     /// paces the controller: each state is answered and applied in its own
     /// period) or `lockstep` (deterministic, faster than real time).
-    #[arg(long, default_value = "realtime")]
+    /// Paced is the default: measured here, its sense-to-actuate delay is
+    /// p50 68 µs against 983 µs in realtime, with no worse tracking (README).
+    #[arg(long, default_value = "paced")]
     mode: String,
     /// Run length [s]: wall-clock in realtime and paced, simulated in lockstep.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
@@ -219,10 +221,9 @@ fn merge(
     for k in ["wake", "period", "compute", "state_age"] {
         latency.insert(k.into(), percentiles(at(ctl, &["latency_ns", k])));
     }
-    latency.insert(
-        "round_trip".into(),
-        percentiles(at(plant, &["latency_ns", "round_trip"])),
-    );
+    for k in ["round_trip", "sense_to_actuate"] {
+        latency.insert(k.into(), percentiles(at(plant, &["latency_ns", k])));
+    }
     json!({
         "mode": args.mode,
         "controller": args.controller,
@@ -252,6 +253,8 @@ fn merge(
             "states_answered": at(plant, &["states_answered"]),
             "unmatched_commands": at(plant, &["unmatched_commands"]),
             "lockstep_timeouts": at(plant, &["lockstep_timeouts"]),
+            "late_answers": at(plant, &["late_answers"]),
+            "loop_allocations": at(plant, &["loop_allocations"]),
             "sim_time_s": at(plant, &["sim_time_s"]),
             "wall_s": at(plant, &["wall_s"]),
         },
@@ -260,6 +263,7 @@ fn merge(
             "plant_summary": "plant/summary.json",
             "trajectory": "controller/trajectory.csv",
             "round_trip_hgrm": "plant/round_trip.hgrm",
+            "sense_to_actuate_hgrm": "plant/sense_to_actuate.hgrm",
         },
     })
 }
@@ -308,7 +312,7 @@ fn print_summary(s: &Value, dir: &Path) {
     );
     let p = at(s, &["plant"]);
     println!(
-        "plant:      {} cycles, {} overruns, {} safe-state cycles, {} stale, {} commands received, {} unmatched, {} lockstep timeouts",
+        "plant:      {} cycles, {} overruns, {} safe-state cycles, {} stale, {} commands received, {} unmatched, {} lockstep timeouts, {} late answers",
         num(at(p, &["cycles"])),
         num(at(p, &["overruns"])),
         num(at(p, &["safe_state_cycles"])),
@@ -316,6 +320,7 @@ fn print_summary(s: &Value, dir: &Path) {
         num(at(p, &["commands_received"])),
         num(at(p, &["unmatched_commands"])),
         num(at(p, &["lockstep_timeouts"])),
+        num(at(p, &["late_answers"])),
     );
     let t = at(s, &["tracking"]);
     if at(t, &["samples"]).as_u64() == Some(0) {
@@ -346,10 +351,17 @@ fn print_summary(s: &Value, dir: &Path) {
     }
     let lat = at(s, &["latency_ns"]);
     println!(
-        "{:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "{:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
         "latency [µs]", "p50", "p90", "p99", "p99.9", "p99.99", "max", "count"
     );
-    for k in ["wake", "period", "compute", "state_age", "round_trip"] {
+    for k in [
+        "wake",
+        "period",
+        "compute",
+        "state_age",
+        "round_trip",
+        "sense_to_actuate",
+    ] {
         let h = at(lat, &[k]);
         let us = |q: &str| {
             at(h, &[q])
@@ -357,7 +369,7 @@ fn print_summary(s: &Value, dir: &Path) {
                 .map_or("-".to_string(), |v| format!("{:.1}", v / 1000.0))
         };
         println!(
-            "{k:<12} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+            "{k:<16} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
             us("p50"),
             us("p90"),
             us("p99"),
