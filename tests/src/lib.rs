@@ -6,6 +6,12 @@
 //!   name per test, so tests run in parallel without seeing each other.
 //! * [`Spawned`]: a child process killed (SIGKILL) when dropped, so a failing
 //!   test leaves nothing running.
+//!
+//! Rule for every test: make each prerequisite — the binaries
+//! ([`bin_path`], which runs `cargo build` on first use), a Python venv, a
+//! compiled C program — *before* the first process with a clock starts. A
+//! controller or plant counts timeouts from its start, so a slow set-up
+//! step after it has started changes the counts a test asserts.
 
 use iceoryx2::prelude::SemanticString;
 use std::path::{Path, PathBuf};

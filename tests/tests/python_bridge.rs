@@ -403,6 +403,10 @@ fn python_bridge_exchange_hold_and_resume_with_the_controller() {
 /// command for it, and both ends agree on the count.
 #[test]
 fn python_bridge_lockstep_answers_every_state() {
+    // Every prerequisite before the first timed process: the venv (pip
+    // install on a fresh clone, tens of seconds) and the binaries. The
+    // controller counts one-second lockstep timeouts from its start.
+    python();
     let iso = Isolation::new("pyls");
     let dir = temp_dir(&format!("pybridge-ls-{}", iso.robot));
     let out = dir.join("out");
@@ -440,7 +444,15 @@ fn python_bridge_lockstep_answers_every_state() {
     assert_eq!(u(&rep, "discarded_commands"), 0, "{rep}");
     assert_eq!(u(&rep, "overruns"), 0, "{rep}");
     let cs = read_json(&out.join("controller").join("summary.json"));
-    assert_eq!(u(&cs, "cycles"), 3001, "{cs}");
+    // The controller answers all 3001 states. Its cycles also count the
+    // lockstep timeouts while it waited for the bridge's interpreter to
+    // start (before the first state), so they are states + timeouts.
+    assert_eq!(u(&cs, "states_received"), 3001, "{cs}");
+    assert_eq!(
+        u(&cs, "cycles"),
+        3001 + u(&cs, "lockstep_timeouts"),
+        "{cs}"
+    );
     assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
     assert_eq!(u(&cs, "faults"), 0, "{cs}");
     assert!(u(&cs, "run_cycles") > 2900, "{cs}");
