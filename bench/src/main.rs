@@ -1,4 +1,4 @@
-//! `omm`: the front door of the omm toolbox (DESIGN.md section 1).
+//! `omm`: the front door of the omm toolbox (README.md).
 //!
 //! Each subcommand lives in its own module `cmd_<name>.rs` exposing
 //! `Args` (a `clap::Args` struct) and `run(Args) -> Result<ExitCode, CliError>`.

@@ -2,7 +2,7 @@
 //! windows) must produce the table, one parseable `.hgrm` per measured
 //! quantity and decodable PNG plots — so the benchmark cannot rot.
 //!
-//! It asserts **no timing** (DESIGN.md section 8): only that the outputs
+//! It asserts **no timing** (`docs/timing.md`: timing is measured in `omm bench`, never asserted): only that the outputs
 //! exist, parse and are consistent with each other. cyclictest and
 //! stress-ng are optional: their rows are expected only when they are on
 //! PATH. Isolated from other tests by a unique `OMM_IOX_PREFIX` and robot

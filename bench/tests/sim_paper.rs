@@ -28,7 +28,7 @@ fn ahc_beats_ctc_at_least_fivefold_on_the_paper_scenario() {
         let (a, c) = (ahc.rms_after_settle[i], ctc.rms_after_settle[i]);
         assert!(a * 5.0 <= c, "θ{}: AHC rms {a} vs CTC rms {c}", i - 2);
     }
-    // CTC really suffers from Δ2 + d2 (DESIGN.md reference ≈ 0.26 / 0.27 / 0.50 rad).
+    // CTC really suffers from Δ2 + d2 (the reference run in `docs/controller.md`: 0.26 / 0.27 / 0.50 rad).
     assert!(ctc.rms_after_settle[3] > 0.1, "{ctc:?}");
     // And AHC does at least as well as the reference run (0.022 / 0.019 / 0.060 rad).
     for (i, r) in [(3, 0.022), (4, 0.019), (5, 0.060)] {

@@ -6,7 +6,7 @@
 //! * [`rbf`]: the RBF network (eqs. 17–25) and the corrected learning law.
 //! * [`law`]: platform law (10), CTC (14) with the coupling torque, AHC (16).
 //! * [`config`]: the process configuration (`config/controller.toml`).
-//! * [`safety`]: the Run/Hold state machine of DESIGN.md section 4.
+//! * [`safety`]: the Run/Hold state machine of `docs/safety.md`.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
 //! * [`alloc_count`]: the counting global allocator of the binary.

@@ -5,7 +5,7 @@
 //! (eq. 19 with the vector `z` in place of eq. (18)'s misprinted sum).
 //! Output `ρ̂ = Ŵ φ` (eq. 25), `Ŵ` is `3 × n`.
 //!
-//! Learning law, sign corrected (DESIGN.md section 6): with
+//! Learning law, sign corrected (`docs/paper-corrections.md`): with
 //! `x = [e2, ė2]` and `ẋ = A x + B (ρ̂ − ρ)`, the Lyapunov function (32)
 //! decreases for `Ŵ̇ = −Bᵀ P x φᵀ Λ⁻¹`; here `Λ⁻¹ = γ I`. Optional, off by
 //! default: σ-modification (`− σ_m Ŵ`) and projection onto `‖Ŵ‖_F ≤ w_max`

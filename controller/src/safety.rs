@@ -1,4 +1,4 @@
-//! The controller's safety logic (DESIGN.md section 4) as a pure state
+//! The controller's safety logic (`docs/safety.md`) as a pure state
 //! machine: no clock, no I/O; the loop passes the time and what it received.
 //!
 //! Per tick, [`Safety::tick`] decides **Run** or **Hold**:

@@ -5,7 +5,7 @@
  * the iceoryx2 v0.9.3 source; CI does NOT build or run this file against
  * iceoryx2 (it only compile-checks the omm parts with -DOMM_BRIDGE_NO_IOX2).
  *
- * What it does (the semantics of plant/src/bridge.rs and DESIGN.md 2-4):
+ * What it does (the semantics of plant/src/bridge.rs and docs/abi.md, docs/timing.md, docs/safety.md):
  *   - publishes omm::PlantState.v1 on omm/<robot>/state and notifies the
  *     event service of the same name after every send;
  *   - takes the newest omm::Command.v1 from omm/<robot>/command (QoS as
@@ -396,7 +396,7 @@ static void ipc_close(void) {}
 
 enum verdict { V_APPLY, V_NONE, V_HOLD, V_STALE, V_NONFINITE };
 
-/* DESIGN.md section 4, as plant/src/bridge.rs::judge. */
+/* docs/safety.md, as plant/src/bridge.rs::judge. */
 static enum verdict judge(const omm_Command *c, uint64_t now, bool check_expiry) {
     if (!c) return V_NONE;
     if (c->mode != OMM_MODE_RUN) return V_HOLD;

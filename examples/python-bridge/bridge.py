@@ -5,7 +5,7 @@ Replaces ``omm-plant`` beside the motor drivers: publishes
 ``omm/<robot>/state`` (``omm::PlantState.v1``) from a :class:`robot.Backend`
 and applies the commands of ``omm/<robot>/command`` (``omm::Command.v1``)
 from ``omm-controller``. The semantics are those of the Rust bridge runtime
-(``plant/src/bridge.rs``) and DESIGN.md sections 2–4:
+(``plant/src/bridge.rs``) and docs/abi.md, docs/timing.md, docs/safety.md:
 
 * Each topic is a publish-subscribe service plus an event service of the same
   name; the publisher notifies after every send. QoS exactly as
@@ -234,7 +234,7 @@ RING = 4096  # publish stamps of the last 4096 states (4 s at 1 kHz)
 
 
 def judge(cmd, now: int, check_expiry: bool) -> int:
-    """DESIGN.md section 4, identical to plant/src/bridge.rs::judge."""
+    """docs/safety.md, identical to plant/src/bridge.rs::judge."""
     if cmd is None:
         return V_NONE
     if cmd.mode != MODE_RUN:  # MODE_HOLD or an unknown mode

@@ -40,7 +40,7 @@ from omm_abi import STATUS_SIMULATED, PlantState
 class Backend:
     """Interface between the bridge runtime and the robot's drivers.
 
-    Units are those of ABI v1 (DESIGN.md section 2): SI, angles in rad,
+    Units are those of ABI v1 (docs/abi.md): SI, angles in rad,
     ``ζ = [φ1, η1, φ2, η2, φ3, η3]`` (rolling, steering of each castor wheel),
     ``q = [x, y, θb, θ1, θ2, θ3]``.
     """

@@ -35,7 +35,7 @@
 //! }
 //! ```
 //!
-//! # Per period (DESIGN.md sections 3 and 4)
+//! # Per period (`docs/timing.md`, `docs/safety.md`)
 //!
 //! 1. Take the newest command.
 //! 2. Judge it ([`judge`]): none, `Hold`, past `valid_until_ns` (realtime
@@ -206,7 +206,7 @@ impl Backend for SimBackend {
     }
 }
 
-/// Timing mode (DESIGN.md section 3).
+/// Timing mode (`docs/timing.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
     /// Free-run at the period on absolute deadlines.
@@ -330,7 +330,7 @@ pub enum Verdict {
     NonFinite,
 }
 
-/// Judges the command in force at `now_ns` (DESIGN.md section 4);
+/// Judges the command in force at `now_ns` (`docs/safety.md`);
 /// `check_expiry = false` skips the `valid_until_ns` test (lockstep).
 ///
 /// Real-time safe: no allocation.

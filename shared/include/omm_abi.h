@@ -1,6 +1,6 @@
 /*
  * omm_abi.h: ABI v1 of omm, the fixed-layout samples exchanged over iceoryx2
- * (DESIGN.md section 2). C11 and C++11 or later.
+ * (docs/abi.md). C11 and C++11 or later.
  *
  * This header mirrors shared/src/abi.rs field for field: same order, same
  * types, same explicit padding. tests/tests/abi_bindings.rs compiles it as C
@@ -320,7 +320,7 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad) == 188, "omm_ControllerSt
 #define OMM_STATUS_SERVICE(robot_literal) "omm/" robot_literal "/status"
 
 /* ------------------------------------------------------------------------ */
-/* QoS shared by all omm services (DESIGN.md section 2)                      */
+/* QoS shared by all omm services (docs/abi.md)                             */
 /* ------------------------------------------------------------------------ */
 
 /** History size of every publisher. */

@@ -1,6 +1,6 @@
 """ABI v1 of omm for Python: the fixed-layout samples exchanged over iceoryx2.
 
-This module mirrors ``shared/src/abi.rs`` (DESIGN.md section 2) field for
+This module mirrors ``shared/src/abi.rs`` (``docs/abi.md``) field for
 field: same order, same types, same explicit padding. ``tests/tests/abi_bindings.rs``
 imports it and compares every size, alignment, field offset, field type,
 constant and string with the Rust definitions, so the two cannot drift. Edit
@@ -349,7 +349,7 @@ def status_service(robot: str) -> str:
 
 
 # ---------------------------------------------------------------------------
-# QoS shared by all omm services (DESIGN.md section 2)
+# QoS shared by all omm services (docs/abi.md)
 # ---------------------------------------------------------------------------
 
 #: History size of every publisher.

@@ -1,4 +1,4 @@
-//! ABI v1: the fixed-layout samples exchanged over iceoryx2 (DESIGN.md section 2).
+//! ABI v1: the fixed-layout samples exchanged over iceoryx2 (`docs/abi.md`).
 //!
 //! Every field is native-endian on the 64-bit little-endian targets ABI v1 is
 //! defined for (x86_64, aarch64), `#[repr(C)]`, with explicit padding, SI
@@ -337,7 +337,7 @@ pub fn status_service(robot: &str) -> String {
     format!("omm/{robot}/status")
 }
 
-/// QoS shared by all omm services (DESIGN.md section 2).
+/// QoS shared by all omm services (`docs/abi.md`).
 pub mod qos {
     /// History size of every publisher.
     pub const HISTORY_SIZE: usize = 1;

@@ -1,5 +1,5 @@
 //! iceoryx2 plumbing shared by every omm process and bridge: the QoS of
-//! DESIGN.md section 2 in one place, so that whichever side creates a
+//! `docs/abi.md` in one place, so that whichever side creates a
 //! service creates it identically.
 //!
 //! * Each topic is a publish-subscribe service **plus an event service of

@@ -1,5 +1,5 @@
 //! `omm-shared`: what the controller and the plant have in common, and the only
-//! place they meet (DESIGN.md section 1): robot parameters, the unified model
+//! place they meet (`docs/abi.md`): robot parameters, the unified model
 //! of Section II (kinematics and dynamics), the scenario parts of Section IV
 //! (trajectory, friction, disturbance) and the ABI v1 sample types.
 

@@ -363,7 +363,7 @@ mod tests {
                 assert!((l.inertia_com() - com).abs() <= 5e-5);
             }
         }
-        // The check DESIGN.md spells out.
+        // The check `docs/paper-corrections.md` spells out (TABLE I lists m l²/3).
         assert!((5.0f64 * 0.25 * 0.25 / 3.0 - 0.1042).abs() < 1e-4);
     }
 
