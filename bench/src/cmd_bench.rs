@@ -21,8 +21,9 @@
 //!
 //! Outputs in DIR: `<quantity>.hgrm` (ns), `wake.png`, `round_trip.png`,
 //! `node_scaling.png`, `bench.json`, `RESULTS.md`, and per window the
-//! tools' own files and logs under `windows/`. Run from the repository,
-//! it also rewrites `bench/RESULTS.md` (unless `--no-update-results`).
+//! tools' own files and logs under `windows/`. Only with `--update-results`
+//! does it also rewrite the tracked `bench/RESULTS.md` (run from inside the
+//! repository), so an ordinary run never dirties a checkout.
 
 #[path = "benchkit/mod.rs"]
 mod benchkit;
@@ -30,9 +31,10 @@ mod benchkit;
 use crate::cli::CliError;
 use benchkit::compute::{self, StepBench};
 use benchkit::hist::{self, new_hist, Hist};
-use benchkit::plots::{self, Curve};
-use benchkit::procs::{self, Proc};
 use benchkit::report::{self, Ratio, Report, Row, Scaling};
+use omm_bench::plot::{self as plots, Curve};
+use omm_bench::procs::{self, Proc};
+use omm_plant::PLANT_READY_MARK;
 use omm_shared::rt;
 use omm_shared::scenario::ControllerKind;
 use std::collections::BTreeMap;
@@ -71,17 +73,16 @@ pub struct Args {
     /// cyclictest with --laptop, which then does not either).
     #[arg(long)]
     no_cpu_dma_latency: bool,
-    /// Do not rewrite bench/RESULTS.md even when run from the repository.
+    /// Also write the results into the repository's tracked
+    /// bench/RESULTS.md (found above the current directory).
     #[arg(long)]
-    no_update_results: bool,
+    update_results: bool,
 }
 
 /// Node counts of the scaling measurement (the first is the default, 7).
 const NODES: [usize; 4] = [7, 25, 100, 400];
 /// cyclictest's histogram range [µs] (`-h`); beyond it only the count and the max are known.
 const CYCLICTEST_HIST_US: u64 = 100_000;
-/// Marker `omm-plant` prints once its services are open.
-const PLANT_READY_MARK: &str = "real-time set-up";
 /// Time a child gets to start or finish beyond its window.
 const SLACK: Duration = Duration::from_secs(30);
 
@@ -190,32 +191,7 @@ fn sleep_checked(d: Duration, procs: &mut [&mut Proc]) -> Result<(), String> {
 }
 
 fn wait_ready(p: &mut Proc) -> Result<(), String> {
-    let t0 = Instant::now();
-    loop {
-        if let Some(s) = p.poll() {
-            return Err(format!(
-                "{} failed at start-up ({}): {}",
-                p.name,
-                procs::describe(s),
-                p.tail()
-            ));
-        }
-        if p.log_text().contains(PLANT_READY_MARK) {
-            return Ok(());
-        }
-        if rt::stop_requested() {
-            return Err("interrupted".into());
-        }
-        if t0.elapsed() > SLACK {
-            return Err(format!(
-                "{} did not come up within {} s: {}",
-                p.name,
-                SLACK.as_secs(),
-                p.tail()
-            ));
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
+    p.wait_for_mark(PLANT_READY_MARK, SLACK, &rt::stop_requested)
 }
 
 fn finish(p: &mut Proc, timeout: Duration) -> Result<(), String> {
@@ -526,102 +502,172 @@ fn quote(a: &str) -> String {
     }
 }
 
-/// Runs the benchmark.
-pub fn run(args: Args) -> Result<ExitCode, CliError> {
-    if !(args.duration.is_finite() && args.duration >= 0.2 && args.duration <= 1e5) {
-        return Err(CliError::arg(
-            "--duration",
-            format!("{} must be in [0.2, 1e5] s", args.duration),
-        ));
-    }
-    let window = args
-        .window
-        .unwrap_or_else(|| (args.duration / 2.0).clamp(0.2, 10.0));
-    if !(window.is_finite() && window >= 0.1 && window <= args.duration) {
-        return Err(CliError::arg(
-            "--window",
-            format!("{window} must be in [0.1, --duration] s"),
-        ));
-    }
-    if !(0..=99).contains(&args.priority) {
-        return Err(CliError::arg(
-            "--priority",
-            format!("{} must be in 0..=99 (0 = SCHED_OTHER)", args.priority),
-        ));
-    }
-    omm_shared::abi::validate_robot_name(&format!("{}-000", args.robot))
-        .map_err(|m| CliError::arg("--robot", m))?;
-    let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let cpu = args.cpu.unwrap_or(ncpu - 1);
-    if cpu >= ncpu {
-        return Err(CliError::arg(
-            "--cpu",
-            format!("{cpu} is not available (CPUs 0..={})", ncpu - 1),
-        ));
-    }
-    let rotations = ((args.duration / window).round() as usize).max(1);
-    let window = args.duration / rotations as f64;
-    let steps = args
-        .steps
-        .unwrap_or(((args.duration * 2000.0) as usize).clamp(2000, 100_000));
-    if steps == 0 {
-        return Err(CliError::arg("--steps", "must be ≥ 1"));
-    }
-    let dir = args.out.clone();
-    std::fs::create_dir_all(dir.join("windows"))
-        .map_err(|e| CliError::arg("--out", format!("{}: {e}", dir.display())))?;
-    rt::install_stop_handler().map_err(CliError::msg)?;
+/// The validated numbers of one run.
+struct Settings {
+    /// Window length [s] (`--duration` split into whole rotations).
+    window: f64,
+    rotations: usize,
+    /// Timed compute steps per controller configuration, whole run.
+    steps: usize,
+    /// CPU of the controller side.
+    cpu: usize,
+    /// CPUs of the machine.
+    ncpu: usize,
+}
 
-    let mut notes: Vec<String> = Vec::new();
-    let plant = procs::sibling("omm-plant");
-    let controller = procs::sibling("omm-controller");
-    if plant.is_none() || controller.is_none() {
-        notes.push("omm's wake-up and round-trip windows skipped: `omm-plant`/`omm-controller` not found next to `omm` (build them with `cargo build --release --workspace`)".into());
+impl Settings {
+    /// Checks every argument; the error names it and its valid range.
+    fn from_args(args: &Args) -> Result<Self, CliError> {
+        if !(args.duration.is_finite() && args.duration >= 0.2 && args.duration <= 1e5) {
+            return Err(CliError::arg(
+                "--duration",
+                format!("{} must be in [0.2, 1e5] s", args.duration),
+            ));
+        }
+        let window = args
+            .window
+            .unwrap_or_else(|| (args.duration / 2.0).clamp(0.2, 10.0));
+        if !(window.is_finite() && window >= 0.1 && window <= args.duration) {
+            return Err(CliError::arg(
+                "--window",
+                format!("{window} must be in [0.1, --duration] s"),
+            ));
+        }
+        if !(0..=99).contains(&args.priority) {
+            return Err(CliError::arg(
+                "--priority",
+                format!("{} must be in 0..=99 (0 = SCHED_OTHER)", args.priority),
+            ));
+        }
+        omm_shared::abi::validate_robot_name(&format!("{}-000", args.robot))
+            .map_err(|m| CliError::arg("--robot", m))?;
+        let ncpu = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cpu = args.cpu.unwrap_or(ncpu - 1);
+        if cpu >= ncpu {
+            return Err(CliError::arg(
+                "--cpu",
+                format!("{cpu} is not available (CPUs 0..={})", ncpu - 1),
+            ));
+        }
+        let rotations = ((args.duration / window).round() as usize).max(1);
+        let steps = args
+            .steps
+            .unwrap_or(((args.duration * 2000.0) as usize).clamp(2000, 100_000));
+        if steps == 0 {
+            return Err(CliError::arg("--steps", "must be ≥ 1"));
+        }
+        Ok(Self {
+            window: args.duration / rotations as f64,
+            rotations,
+            steps,
+            cpu,
+            ncpu,
+        })
     }
-    let pingpong = procs::sibling("omm-pingpong");
-    if pingpong.is_none() {
-        notes.push("ping-pong skipped: `omm-pingpong` not found next to `omm` (`cargo build --release -p omm-bench`)".into());
+}
+
+impl Plan {
+    /// Finds omm's binaries and the baseline tools; one note for each
+    /// missing one (its windows are skipped).
+    fn new(args: &Args, set: &Settings) -> (Self, Vec<String>) {
+        let mut notes: Vec<String> = Vec::new();
+        let plant = procs::sibling("omm-plant");
+        let controller = procs::sibling("omm-controller");
+        if plant.is_none() || controller.is_none() {
+            notes.push("omm's wake-up and round-trip windows skipped: `omm-plant`/`omm-controller` not found next to `omm` (build them with `cargo build --release --workspace`)".into());
+        }
+        let pingpong = procs::sibling("omm-pingpong");
+        if pingpong.is_none() {
+            notes.push("ping-pong skipped: `omm-pingpong` not found next to `omm` (`cargo build --release -p omm-bench`)".into());
+        }
+        let cyclictest = procs::on_path("cyclictest");
+        if cyclictest.is_none() {
+            let m = "cyclictest not installed: the wake-up baseline is skipped. Install it with `apt-get install rt-tests` (Debian/Ubuntu; `dnf install rt-tests` on Fedora)";
+            eprintln!("omm bench: {m}");
+            notes.push(m.into());
+        }
+        let other_cpu = (0..set.ncpu).find(|&c| c != set.cpu);
+        let mut stress = procs::on_path("stress-ng");
+        if stress.is_none() {
+            let m = "stress-ng not installed: the under-load windows are skipped. Install it with `apt-get install stress-ng`";
+            eprintln!("omm bench: {m}");
+            notes.push(m.into());
+        } else if other_cpu.is_none() {
+            notes.push(
+                "one CPU only: no other core to load; the under-load windows are skipped".into(),
+            );
+            stress = None;
+        }
+        let plan = Plan {
+            dir: args.out.clone(),
+            window: set.window,
+            rotations: set.rotations,
+            steps_per_window: set.steps.div_ceil(set.rotations),
+            cpu: set.cpu,
+            other_cpu,
+            priority: args.priority,
+            plant_priority: if args.priority > 0 {
+                (args.priority - 10).max(1)
+            } else {
+                0
+            },
+            robot: args.robot.clone(),
+            laptop: args.no_cpu_dma_latency,
+            plant,
+            controller,
+            pingpong,
+            cyclictest,
+            stress,
+            overflows: std::cell::Cell::new(0),
+        };
+        (plan, notes)
     }
-    let cyclictest = procs::on_path("cyclictest");
-    if cyclictest.is_none() {
-        let m = "cyclictest not installed: the wake-up baseline is skipped. Install it with `apt-get install rt-tests` (Debian/Ubuntu; `dnf install rt-tests` on Fedora)";
-        eprintln!("omm bench: {m}");
-        notes.push(m.into());
+
+    /// The windows of one rotation: pairs (omm, baseline) of what can run
+    /// here; the order within a pair flips every other rotation.
+    fn rotation_pairs(&self) -> Vec<[Option<Win>; 2]> {
+        let omm = self.plant.is_some() && self.controller.is_some();
+        let cyclictest = |load| self.cyclictest.as_ref().map(|_| Win::Cyclictest { load });
+        let mut pairs = vec![
+            [
+                omm.then_some(Win::OmmWake { load: false }),
+                cyclictest(false),
+            ],
+            [
+                omm.then_some(Win::OmmRoundTrip),
+                self.pingpong.as_ref().map(|_| Win::PingPong),
+            ],
+        ];
+        if self.stress.is_some() {
+            pairs.push([omm.then_some(Win::OmmWake { load: true }), cyclictest(true)]);
+        }
+        pairs
     }
-    let other_cpu = (0..ncpu).find(|&c| c != cpu);
-    let mut stress = procs::on_path("stress-ng");
-    if stress.is_none() {
-        let m = "stress-ng not installed: the under-load windows are skipped. Install it with `apt-get install stress-ng`";
-        eprintln!("omm bench: {m}");
-        notes.push(m.into());
-    } else if other_cpu.is_none() {
-        notes
-            .push("one CPU only: no other core to load; the under-load windows are skipped".into());
-        stress = None;
+
+    /// Starts stress-ng on the other core for a pair of load windows.
+    fn start_load(&self, rotation: usize) -> Result<Proc, String> {
+        let log = self
+            .dir
+            .join("windows")
+            .join(format!("stress-ng-{rotation}.log"));
+        let p = Proc::spawn(
+            "stress-ng",
+            self.stress
+                .as_ref()
+                .expect("load windows only with stress-ng"),
+            &self.stress_args(),
+            log,
+            true,
+        )?;
+        std::thread::sleep(Duration::from_millis(300));
+        Ok(p)
     }
-    let plan = Plan {
-        dir: dir.clone(),
-        window,
-        rotations,
-        steps_per_window: steps.div_ceil(rotations),
-        cpu,
-        other_cpu,
-        priority: args.priority,
-        plant_priority: if args.priority > 0 {
-            (args.priority - 10).max(1)
-        } else {
-            0
-        },
-        robot: args.robot.clone(),
-        laptop: args.no_cpu_dma_latency,
-        plant,
-        controller,
-        pingpong,
-        cyclictest,
-        stress,
-        overflows: std::cell::Cell::new(0),
-    };
-    let (_dma, dma_note) = if args.no_cpu_dma_latency {
+}
+
+/// Holds `/dev/cpu_dma_latency` unless `--no-cpu-dma-latency`; the note
+/// says which.
+fn hold_cpu_dma_latency(leave_alone: bool) -> (DmaLatency, String) {
+    if leave_alone {
         (
             DmaLatency { _file: None },
             "/dev/cpu_dma_latency left alone (--no-cpu-dma-latency; cyclictest with --laptop)"
@@ -629,159 +675,54 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         )
     } else {
         DmaLatency::hold()
-    };
-
-    // The rotation: pairs (omm, baseline), order flipped every other rotation.
-    let omm = plan.plant.is_some() && plan.controller.is_some();
-    let mut pairs: Vec<[Option<Win>; 2]> = vec![
-        [
-            omm.then_some(Win::OmmWake { load: false }),
-            plan.cyclictest
-                .as_ref()
-                .map(|_| Win::Cyclictest { load: false }),
-        ],
-        [
-            omm.then_some(Win::OmmRoundTrip),
-            plan.pingpong.as_ref().map(|_| Win::PingPong),
-        ],
-    ];
-    if plan.stress.is_some() {
-        pairs.push([
-            omm.then_some(Win::OmmWake { load: true }),
-            plan.cyclictest
-                .as_ref()
-                .map(|_| Win::Cyclictest { load: true }),
-        ]);
     }
-    let per_rotation: usize = pairs.iter().flatten().flatten().count();
-    let total_windows = per_rotation * rotations;
-    println!(
-        "omm bench: {rotations} rotation{} × {per_rotation} windows of {window:.1} s (+ compute), ≈ {:.0} s; controller side on cpu {cpu} (SCHED_FIFO {}), plant side on cpu {} ({}), out {}",
-        if rotations == 1 { "" } else { "s" },
-        total_windows as f64 * (window + 0.5) + rotations as f64 * 2.0,
-        args.priority,
-        other_cpu.map_or("-".into(), |c| c.to_string()),
-        plan.plant_priority,
-        dir.display()
-    );
+}
 
-    // Compute benches: built before the windows (settling the simulation takes a while).
-    let mut benches: Vec<StepBench> = Vec::new();
-    for (kind, nodes) in [
-        (ControllerKind::Ahc, NODES[0]),
-        (ControllerKind::Ctc, NODES[0]),
-    ]
-    .into_iter()
-    .chain(NODES[1..].iter().map(|&n| (ControllerKind::Ahc, n)))
-    {
-        benches.push(StepBench::new(kind, nodes).map_err(CliError::msg)?);
+/// The in-process step timing: one short window per rotation.
+struct Compute {
+    benches: Vec<StepBench>,
+    hists: Vec<Hist>,
+    floor: Hist,
+    windows: u32,
+}
+
+/// Histogram keys of the compute benches, in the order of [`Compute::new`].
+const STEP_KEYS: [&str; 5] = [
+    "step_ahc",
+    "step_ctc",
+    "step_ahc_25",
+    "step_ahc_100",
+    "step_ahc_400",
+];
+
+impl Compute {
+    /// AHC and CTC at the default node count, then AHC at the others; built
+    /// before the windows (settling the simulation takes a while).
+    fn new() -> Result<Self, CliError> {
+        let configs = [
+            (ControllerKind::Ahc, NODES[0]),
+            (ControllerKind::Ctc, NODES[0]),
+        ]
+        .into_iter()
+        .chain(NODES[1..].iter().map(|&n| (ControllerKind::Ahc, n)));
+        let benches = configs
+            .map(|(kind, nodes)| StepBench::new(kind, nodes).map_err(CliError::msg))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            hists: benches.iter().map(|_| new_hist()).collect(),
+            benches,
+            floor: new_hist(),
+            windows: 0,
+        })
     }
-    let step_keys: Vec<&'static str> = vec![
-        "step_ahc",
-        "step_ctc",
-        "step_ahc_25",
-        "step_ahc_100",
-        "step_ahc_400",
-    ];
-    let mut step_hists: Vec<Hist> = benches.iter().map(|_| new_hist()).collect();
-    let mut floor = new_hist();
 
-    let mut agg = Agg::default();
-    let mut failures: Vec<String> = Vec::new();
-    let mut idx = 0usize;
-    let mut compute_windows = 0u32;
-    let mut cyclictest_broken = false;
-    let started = Instant::now();
-    'rotations: for r in 0..rotations {
-        for pair in &pairs {
-            let mut order: Vec<Win> = pair.iter().flatten().copied().collect();
-            if r % 2 == 1 {
-                order.reverse();
-            }
-            let load = matches!(
-                order.first(),
-                Some(Win::OmmWake { load: true } | Win::Cyclictest { load: true })
-            );
-            let mut stress_proc = None;
-            if load && !order.is_empty() {
-                let log = plan.dir.join("windows").join(format!("stress-ng-{r}.log"));
-                match Proc::spawn(
-                    "stress-ng",
-                    plan.stress.as_ref().unwrap(),
-                    &plan.stress_args(),
-                    log,
-                    true,
-                ) {
-                    Ok(p) => {
-                        std::thread::sleep(Duration::from_millis(300));
-                        stress_proc = Some(p);
-                    }
-                    Err(e) => {
-                        notes.push(format!(
-                            "stress-ng could not start, load windows skipped: {e}"
-                        ));
-                        continue;
-                    }
-                }
-            }
-            for w in order {
-                if cyclictest_broken && matches!(w, Win::Cyclictest { .. }) {
-                    continue;
-                }
-                idx += 1;
-                let wdir = plan
-                    .dir
-                    .join("windows")
-                    .join(format!("{idx:03}-{}", w.slug()));
-                let robot = format!("{}-{idx:03}", plan.robot);
-                print!("[{idx}/{total_windows}] {} ({window:.1} s) … ", w.slug());
-                use std::io::Write;
-                let _ = std::io::stdout().flush();
-                match plan.run_window(w, &wdir, &robot) {
-                    Ok(hs) => {
-                        let mut parts = Vec::new();
-                        for (k, h) in hs {
-                            let p = hist::percentiles(&h);
-                            parts.push(format!(
-                                "{k} p50 {} p99 {} max {} µs",
-                                report::us(p.p50),
-                                report::us(p.p99),
-                                report::us(p.max)
-                            ));
-                            agg.add(k, &h);
-                        }
-                        println!("{}", parts.join("; "));
-                    }
-                    Err(e) => {
-                        println!("FAILED");
-                        eprintln!("omm bench: window {idx} ({}): {e}", w.slug());
-                        if matches!(w, Win::Cyclictest { .. }) {
-                            // A baseline tool that cannot run here (e.g. not
-                            // permitted SCHED_FIFO/mlockall) is a remark, not
-                            // a failure of omm; it is not retried.
-                            cyclictest_broken = true;
-                            notes.push(format!(
-                                "cyclictest failed, its remaining windows skipped: window {idx}: {e}"
-                            ));
-                        } else {
-                            failures.push(format!("window {idx} ({}): {e}", w.slug()));
-                        }
-                        if rt::stop_requested() {
-                            break 'rotations;
-                        }
-                    }
-                }
-            }
-            if let Some(mut p) = stress_proc {
-                p.stop_with(libc::SIGINT);
-            }
-        }
-        // Compute: a short window every rotation.
-        compute_windows += 1;
+    /// One compute window at the end of rotation `r`.
+    fn window(&mut self, plan: &Plan, r: usize) {
+        self.windows += 1;
         let warnings = compute::window(
-            &mut benches,
-            &mut step_hists,
-            &mut floor,
+            &mut self.benches,
+            &mut self.hists,
+            &mut self.floor,
             plan.steps_per_window,
             plan.priority,
             Some(plan.cpu),
@@ -791,36 +732,228 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
                 eprintln!("omm bench: compute: {w}");
             }
         }
-        let p = hist::percentiles(&step_hists[0]);
+        let p = hist::percentiles(&self.hists[0]);
         println!(
-            "[rotation {}/{rotations}] compute: AHC step p50 {} µs (running total of {} steps)",
+            "[rotation {}/{}] compute: AHC step p50 {} µs (running total of {} steps)",
             r + 1,
+            plan.rotations,
             report::us(p.p50),
             p.count
         );
+    }
+
+    /// Adds the step and timer-floor histograms to `agg`.
+    fn add_to(&self, agg: &mut Agg) {
+        for (k, h) in STEP_KEYS.iter().zip(&self.hists) {
+            agg.add_windows(k, h, self.windows);
+        }
+        agg.add_windows("timer_floor", &self.floor, self.windows);
+    }
+}
+
+/// The windows of a run and what they measured so far.
+struct Session<'a> {
+    plan: &'a Plan,
+    agg: Agg,
+    notes: Vec<String>,
+    /// Windows of omm that failed (a failed baseline is a note).
+    failures: Vec<String>,
+    /// Windows run so far, and in all.
+    idx: usize,
+    total: usize,
+    cyclictest_broken: bool,
+}
+
+impl<'a> Session<'a> {
+    fn new(plan: &'a Plan, notes: Vec<String>, total: usize) -> Self {
+        Self {
+            plan,
+            agg: Agg::default(),
+            notes,
+            failures: Vec::new(),
+            idx: 0,
+            total,
+            cyclictest_broken: false,
+        }
+    }
+
+    /// One pair of windows in rotation `r` (under load when it is a load
+    /// pair). False when the run was interrupted.
+    fn run_pair(&mut self, r: usize, pair: &[Option<Win>; 2]) -> bool {
+        let mut order: Vec<Win> = pair.iter().flatten().copied().collect();
+        if r % 2 == 1 {
+            order.reverse();
+        }
+        let load = matches!(
+            order.first(),
+            Some(Win::OmmWake { load: true } | Win::Cyclictest { load: true })
+        );
+        let mut stress = None;
+        if load {
+            match self.plan.start_load(r) {
+                Ok(p) => stress = Some(p),
+                Err(e) => {
+                    self.notes.push(format!(
+                        "stress-ng could not start, load windows skipped: {e}"
+                    ));
+                    return true;
+                }
+            }
+        }
+        let mut go_on = true;
+        for w in order {
+            if self.cyclictest_broken && matches!(w, Win::Cyclictest { .. }) {
+                continue;
+            }
+            if !self.run_window(w) {
+                go_on = false;
+                break;
+            }
+        }
+        if let Some(mut p) = stress {
+            p.stop_with(libc::SIGINT);
+        }
+        go_on
+    }
+
+    /// One window: runs it, prints its percentiles and adds its histograms.
+    /// False when the run was interrupted.
+    fn run_window(&mut self, w: Win) -> bool {
+        self.idx += 1;
+        let idx = self.idx;
+        let wdir = self
+            .plan
+            .dir
+            .join("windows")
+            .join(format!("{idx:03}-{}", w.slug()));
+        let robot = format!("{}-{idx:03}", self.plan.robot);
+        print!(
+            "[{idx}/{}] {} ({:.1} s) … ",
+            self.total,
+            w.slug(),
+            self.plan.window
+        );
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+        match self.plan.run_window(w, &wdir, &robot) {
+            Ok(hs) => {
+                let mut parts = Vec::new();
+                for (k, h) in hs {
+                    let p = hist::percentiles(&h);
+                    parts.push(format!(
+                        "{k} p50 {} p99 {} max {} µs",
+                        report::us(p.p50),
+                        report::us(p.p99),
+                        report::us(p.max)
+                    ));
+                    self.agg.add(k, &h);
+                }
+                println!("{}", parts.join("; "));
+                true
+            }
+            Err(e) => {
+                println!("FAILED");
+                eprintln!("omm bench: window {idx} ({}): {e}", w.slug());
+                if matches!(w, Win::Cyclictest { .. }) {
+                    // A baseline tool that cannot run here (e.g. not
+                    // permitted SCHED_FIFO/mlockall) is a remark, not a
+                    // failure of omm; it is not retried.
+                    self.cyclictest_broken = true;
+                    self.notes.push(format!(
+                        "cyclictest failed, its remaining windows skipped: window {idx}: {e}"
+                    ));
+                } else {
+                    self.failures
+                        .push(format!("window {idx} ({}): {e}", w.slug()));
+                }
+                !rt::stop_requested()
+            }
+        }
+    }
+}
+
+/// Prints what the run will do and how long it takes.
+fn announce(plan: &Plan, per_rotation: usize) {
+    let total_windows = per_rotation * plan.rotations;
+    println!(
+        "omm bench: {} rotation{} × {per_rotation} windows of {:.1} s (+ compute), ≈ {:.0} s; controller side on cpu {} (SCHED_FIFO {}), plant side on cpu {} ({}), out {}",
+        plan.rotations,
+        if plan.rotations == 1 { "" } else { "s" },
+        plan.window,
+        total_windows as f64 * (plan.window + 0.5) + plan.rotations as f64 * 2.0,
+        plan.cpu,
+        plan.priority,
+        plan.other_cpu.map_or("-".into(), |c| c.to_string()),
+        plan.plant_priority,
+        plan.dir.display()
+    );
+}
+
+/// Runs the benchmark: checks the arguments, finds the tools, measures the
+/// rotations of windows (each followed by a compute window), then writes
+/// the report.
+pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    let set = Settings::from_args(&args)?;
+    std::fs::create_dir_all(args.out.join("windows"))
+        .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+    // Before measuring for minutes: can the results be written where asked?
+    let repo_results = if args.update_results {
+        Some(find_repo_results().ok_or_else(|| {
+            CliError::arg(
+                "--update-results",
+                "no bench/RESULTS.md of omm above the current directory; run from inside the repository",
+            )
+        })?)
+    } else {
+        None
+    };
+    rt::install_stop_handler().map_err(CliError::msg)?;
+    let (plan, notes) = Plan::new(&args, &set);
+    let (_dma, dma_note) = hold_cpu_dma_latency(args.no_cpu_dma_latency);
+    let pairs = plan.rotation_pairs();
+    let per_rotation: usize = pairs.iter().flatten().flatten().count();
+    announce(&plan, per_rotation);
+
+    let mut compute = Compute::new()?;
+    let mut session = Session::new(&plan, notes, per_rotation * plan.rotations);
+    let started = Instant::now();
+    'rotations: for r in 0..plan.rotations {
+        for pair in &pairs {
+            if !session.run_pair(r, pair) {
+                break 'rotations;
+            }
+        }
+        compute.window(&plan, r);
         if rt::stop_requested() {
-            failures.push("interrupted (SIGINT/SIGTERM): partial results".into());
+            session
+                .failures
+                .push("interrupted (SIGINT/SIGTERM): partial results".into());
             break;
         }
     }
-    for (k, h) in step_keys.iter().zip(&step_hists) {
-        agg.add_windows(k, h, compute_windows);
-    }
-    agg.add_windows("timer_floor", &floor, compute_windows);
+    compute.add_to(&mut session.agg);
     println!(
         "omm bench: measured in {:.0} s",
         started.elapsed().as_secs_f64()
     );
 
-    let report = build_report(&args, &plan, &agg, notes, failures.clone(), dma_note);
-    write_outputs(&args, &plan, &agg, &report)?;
+    let failures = session.failures.clone();
+    let report = build_report(
+        &args,
+        &plan,
+        &session.agg,
+        session.notes,
+        failures.clone(),
+        dma_note,
+    );
+    write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
     if failures.is_empty() {
         Ok(ExitCode::SUCCESS)
     } else {
         eprintln!(
             "omm bench: {} window(s) failed; see the remarks in {}",
             failures.len(),
-            dir.join("RESULTS.md").display()
+            plan.dir.join("RESULTS.md").display()
         );
         Ok(ExitCode::from(1))
     }
@@ -1030,39 +1163,85 @@ fn build_report(
     }
 }
 
-fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result<(), CliError> {
-    let dir = &plan.dir;
-    let io = |p: &Path, e: &dyn std::fmt::Display| CliError::msg(format!("{}: {e}", p.display()));
+/// Writes everything into `--out` — the `.hgrm` files, the three plots,
+/// `bench.json` and `RESULTS.md` — prints the tables, and, with
+/// `--update-results`, rewrites the repository's `bench/RESULTS.md`.
+fn write_outputs(
+    plan: &Plan,
+    agg: &Agg,
+    report: &Report,
+    repo_results: Option<&Path>,
+) -> Result<(), CliError> {
+    write_histograms(&plan.dir, agg)?;
+    wake_plot(plan, agg)?;
+    round_trip_plot(plan, agg)?;
+    scaling_plot(plan, report)?;
+    let results = write_report(&plan.dir, report)?;
+    print_tables(report);
+    println!(
+        "omm bench: wrote {} (plots, .hgrm files, bench.json)",
+        results.display()
+    );
+    if let Some(repo) = repo_results {
+        let rel = pathdiff(&plan.dir, repo.parent().and_then(Path::parent));
+        let md = report::markdown(report, Some(&rel));
+        std::fs::write(repo, md).map_err(|e| io_error(repo, &e))?;
+        println!("omm bench: rewrote {}", repo.display());
+    }
+    Ok(())
+}
+
+fn io_error(p: &Path, e: &dyn std::fmt::Display) -> CliError {
+    CliError::msg(format!("{}: {e}", p.display()))
+}
+
+/// `<key>.hgrm` for every aggregated histogram.
+fn write_histograms(dir: &Path, agg: &Agg) -> Result<(), CliError> {
     for (k, (h, _)) in &agg.h {
         let p = dir.join(format!("{k}.hgrm"));
-        omm_shared::latency::write_hgrm(h, &p).map_err(|e| io(&p, &e))?;
+        omm_shared::latency::write_hgrm(h, &p).map_err(|e| io_error(&p, &e))?;
     }
-    let curve = |k: &str, label: String, color, dashed| -> Option<Curve> {
-        agg.get(k).map(|h| Curve {
-            label,
-            points: hist::percentile_curve(h),
-            color,
-            dashed,
-            markers: false,
-            labels_below: false,
-        })
-    };
+    Ok(())
+}
+
+/// The percentile curve of histogram `key`, if it was measured.
+fn curve(agg: &Agg, key: &str, label: String, color: plots::Rgb, dashed: bool) -> Option<Curve> {
+    agg.get(key).map(|h| Curve {
+        dashed,
+        ..Curve::line(label, hist::percentile_curve(h), color)
+    })
+}
+
+/// The plot title, marked when nothing was measured.
+fn title(t: &str, curves: &[Curve]) -> String {
+    if curves.is_empty() {
+        format!("{t} — not measured (see RESULTS.md)")
+    } else {
+        t.to_string()
+    }
+}
+
+/// `wake.png`: omm-controller against cyclictest, idle and under load.
+fn wake_plot(plan: &Plan, agg: &Agg) -> Result<(), CliError> {
     let other = plan.other_cpu.map_or("-".into(), |c| c.to_string());
-    let wake: Vec<Curve> = [
-        curve("wake_omm", "omm-controller".into(), plots::OMM, false),
+    let curves: Vec<Curve> = [
+        curve(agg, "wake_omm", "omm-controller".into(), plots::OMM, false),
         curve(
+            agg,
             "wake_cyclictest",
             "cyclictest".into(),
             plots::BASELINE,
             false,
         ),
         curve(
+            agg,
             "wake_omm_load",
             format!("omm-controller, stress-ng on cpu {other}"),
             plots::OMM_LOAD,
             true,
         ),
         curve(
+            agg,
             "wake_cyclictest_load",
             format!("cyclictest, stress-ng on cpu {other}"),
             plots::BASELINE_LOAD,
@@ -1072,34 +1251,26 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
     .into_iter()
     .flatten()
     .collect();
-    let title = |t: &str, c: &[Curve]| {
-        if c.is_empty() {
-            format!("{t} — not measured (see RESULTS.md)")
-        } else {
-            t.to_string()
-        }
-    };
-    let wake_png = dir.join("wake.png");
-    plots::percentile_plot(
-        &wake_png,
-        &title(
-            &format!(
-                "Wake-up latency, 1 ms period, cpu {}, SCHED_FIFO {}",
-                plan.cpu, plan.priority
-            ),
-            &wake,
-        ),
-        &wake,
-    )
-    .map_err(CliError::msg)?;
-    let rt_curves: Vec<Curve> = [
+    let t = format!(
+        "Wake-up latency, 1 ms period, cpu {}, SCHED_FIFO {}",
+        plan.cpu, plan.priority
+    );
+    plots::percentile_plot(&plan.dir.join("wake.png"), &title(&t, &curves), &curves)
+        .map_err(CliError::msg)
+}
+
+/// `round_trip.png`: omm in lockstep against the raw ping-pong.
+fn round_trip_plot(plan: &Plan, agg: &Agg) -> Result<(), CliError> {
+    let curves: Vec<Curve> = [
         curve(
+            agg,
             "round_trip_omm",
             "omm: plant → controller → plant (lockstep)".into(),
             plots::OMM,
             false,
         ),
         curve(
+            agg,
             "round_trip_pingpong",
             "omm-pingpong: raw iceoryx2, same payloads and wake".into(),
             plots::BASELINE,
@@ -1109,16 +1280,18 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
     .into_iter()
     .flatten()
     .collect();
+    let t = "Round trip PlantState (232 B) → Command (112 B)";
     plots::percentile_plot(
-        &dir.join("round_trip.png"),
-        &title(
-            "Round trip PlantState (232 B) → Command (112 B)",
-            &rt_curves,
-        ),
-        &rt_curves,
+        &plan.dir.join("round_trip.png"),
+        &title(t, &curves),
+        &curves,
     )
-    .map_err(CliError::msg)?;
-    let mut sc: Vec<Curve> = Vec::new();
+    .map_err(CliError::msg)
+}
+
+/// `node_scaling.png`: AHC step p50 and p99 against the node count, CTC as
+/// a reference line.
+fn scaling_plot(plan: &Plan, report: &Report) -> Result<(), CliError> {
     let pts = |f: &dyn Fn(&omm_shared::latency::Percentiles) -> u64| -> Vec<(f64, f64)> {
         report
             .scaling
@@ -1126,54 +1299,55 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
             .map(|s| (s.nodes as f64, f(&s.p) as f64 / 1000.0))
             .collect()
     };
+    let mut curves: Vec<Curve> = Vec::new();
     if !report.scaling.is_empty() {
-        sc.push(Curve {
-            label: "AHC p50".into(),
-            points: pts(&|p| p.p50),
-            color: plots::OMM,
-            dashed: false,
+        curves.push(Curve {
             markers: true,
             labels_below: true,
+            ..Curve::line("AHC p50", pts(&|p| p.p50), plots::OMM)
         });
-        sc.push(Curve {
-            label: "AHC p99".into(),
-            points: pts(&|p| p.p99),
-            color: plots::OMM_LOAD,
+        curves.push(Curve {
             dashed: true,
             markers: true,
-            labels_below: false,
+            ..Curve::line("AHC p99", pts(&|p| p.p99), plots::OMM_LOAD)
         });
     }
     if let Some(c) = &report.ctc {
         let (lo, hi) = (NODES[0] as f64, NODES[NODES.len() - 1] as f64);
         let v = c.p50 as f64 / 1000.0;
-        sc.push(Curve {
-            label: format!("CTC p50 (no network): {}", plots::duration_label(v)),
-            points: vec![(lo, v), (hi, v)],
-            color: plots::REFERENCE,
+        curves.push(Curve {
             dashed: true,
-            markers: false,
-            labels_below: false,
+            ..Curve::line(
+                format!("CTC p50 (no network): {}", plots::duration_label(v)),
+                vec![(lo, v), (hi, v)],
+                plots::REFERENCE,
+            )
         });
     }
     plots::scaling_plot(
-        &dir.join("node_scaling.png"),
-        &title("AHC step cost vs RBF node count (in process)", &sc),
+        &plan.dir.join("node_scaling.png"),
+        &title("AHC step cost vs RBF node count (in process)", &curves),
         &NODES,
-        &sc,
+        &curves,
     )
-    .map_err(CliError::msg)?;
+    .map_err(CliError::msg)
+}
 
+/// `bench.json` and `RESULTS.md` in `dir`; returns the path of the latter.
+fn write_report(dir: &Path, report: &Report) -> Result<PathBuf, CliError> {
     let json = dir.join("bench.json");
     std::fs::write(
         &json,
         serde_json::to_string_pretty(report).expect("plain data") + "\n",
     )
-    .map_err(|e| io(&json, &e))?;
-    let md = report::markdown(report, None);
+    .map_err(|e| io_error(&json, &e))?;
     let results = dir.join("RESULTS.md");
-    std::fs::write(&results, &md).map_err(|e| io(&results, &e))?;
+    std::fs::write(&results, report::markdown(report, None)).map_err(|e| io_error(&results, &e))?;
+    Ok(results)
+}
 
+/// The ratio, percentile, load and scaling tables and the remarks, on stdout.
+fn print_tables(report: &Report) {
     println!();
     println!("{}", report::ratio_table(&report.ratios));
     println!("{}", report::percentile_table(&report.rows));
@@ -1188,19 +1362,6 @@ fn write_outputs(args: &Args, plan: &Plan, agg: &Agg, report: &Report) -> Result
     for n in &report.notes {
         println!("* {n}");
     }
-    println!(
-        "omm bench: wrote {} (plots, .hgrm files, bench.json)",
-        results.display()
-    );
-    if !args.no_update_results {
-        if let Some(repo) = find_repo_results() {
-            let rel = pathdiff(dir, repo.parent().and_then(Path::parent));
-            let md = report::markdown(report, Some(&rel));
-            std::fs::write(&repo, md).map_err(|e| io(&repo, &e))?;
-            println!("omm bench: rewrote {}", repo.display());
-        }
-    }
-    Ok(())
 }
 
 /// `dir` relative to the repository root when below it, else as given.

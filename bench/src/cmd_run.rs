@@ -14,13 +14,13 @@
 //! stdout and stderr), the merged `summary.json` and the error plots.
 
 use crate::cli::CliError;
+use omm_bench::procs::{self, describe, Proc};
+use omm_plant::PLANT_READY_MARK;
 use omm_shared::rt;
 use omm_shared::scenario::{ControllerKind, Scenario};
 use serde_json::{json, Map, Value};
-use std::fs::File;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 /// Arguments of `omm run`.
@@ -46,132 +46,27 @@ pub struct Args {
     robot: String,
 }
 
-/// How long a child gets after SIGTERM before SIGKILL.
-const TERM_GRACE: Duration = Duration::from_secs(5);
 /// How long the plant gets to open its services.
 const PLANT_READY: Duration = Duration::from_secs(10);
-/// Marker the plant prints once its services are open.
-const PLANT_READY_MARK: &str = "real-time set-up";
 /// Lines of a child's log shown when it fails.
 const TAIL_LINES: usize = 15;
 
-/// A spawned child with its log file.
-struct Proc {
-    name: &'static str,
-    child: Child,
-    log: PathBuf,
-    status: Option<ExitStatus>,
-}
-
-impl Proc {
-    fn spawn(
-        name: &'static str,
-        exe: &Path,
-        args: &[String],
-        log: PathBuf,
-    ) -> Result<Self, CliError> {
-        let out = File::create(&log)
-            .map_err(|e| CliError::arg("--out", format!("{}: {e}", log.display())))?;
-        let err = out
-            .try_clone()
-            .map_err(|e| CliError::msg(format!("{}: {e}", log.display())))?;
-        // Its own process group: a Ctrl-C in the terminal reaches only
-        // `omm run`, which stops the controller first (final Hold), then the plant.
-        let child = Command::new(exe)
-            .process_group(0)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(err)
-            .spawn()
-            .map_err(|e| CliError::msg(format!("cannot start {}: {e}", exe.display())))?;
-        Ok(Self {
-            name,
-            child,
-            log,
-            status: None,
-        })
-    }
-
-    /// Non-blocking: the exit status once the child has ended.
-    fn poll(&mut self) -> Option<ExitStatus> {
-        if self.status.is_none() {
-            if let Ok(Some(s)) = self.child.try_wait() {
-                self.status = Some(s);
-            }
-        }
-        self.status
-    }
-
-    fn signal(&self, sig: i32) {
-        if self.status.is_none() {
-            // SAFETY: kill(2) on our own child's pid (not yet reaped, so the
-            // pid cannot have been reused).
-            unsafe { libc::kill(self.child.id() as libc::pid_t, sig) };
-        }
-    }
-
-    /// SIGTERM, wait up to `TERM_GRACE`, then SIGKILL. Returns the status.
-    fn stop(&mut self) -> ExitStatus {
-        if let Some(s) = self.poll() {
-            return s;
-        }
-        self.signal(libc::SIGTERM);
-        let t0 = Instant::now();
-        while t0.elapsed() < TERM_GRACE {
-            if let Some(s) = self.poll() {
-                return s;
-            }
-            std::thread::sleep(Duration::from_millis(10));
-        }
-        eprintln!(
-            "omm run: {} did not stop within {} s of SIGTERM; sending SIGKILL",
-            self.name,
-            TERM_GRACE.as_secs()
-        );
-        let _ = self.child.kill();
-        let s = self.child.wait().expect("waiting for a killed child");
-        self.status = Some(s);
-        s
-    }
-
-    fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// The last lines of the child's output.
-    fn tail(&self) -> String {
-        let text = self.log_text();
-        let lines: Vec<&str> = text.lines().collect();
-        let from = lines.len().saturating_sub(TAIL_LINES);
-        lines[from..].join("\n")
-    }
-}
-
-fn describe(status: ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (Some(c), _) => format!("exit status {c}"),
-        (None, Some(s)) => format!("killed by signal {s}"),
-        _ => "unknown status".into(),
-    }
+/// Starts a child in its own process group: a Ctrl-C in the terminal
+/// reaches only `omm run`, which stops the controller first (final Hold),
+/// then the plant.
+fn spawn(name: &str, exe: &Path, args: &[String], log: PathBuf) -> Result<Proc, CliError> {
+    Proc::spawn(name, exe, args, log, true).map_err(CliError::msg)
 }
 
 /// `DIR_OF_THIS_EXE/<name>`, or an error telling how to build it.
 fn sibling_binary(name: &str) -> Result<PathBuf, CliError> {
-    let me =
-        std::env::current_exe().map_err(|e| CliError::msg(format!("cannot locate omm: {e}")))?;
-    let dir = me.parent().unwrap_or(Path::new("."));
-    let p = dir.join(name);
-    if p.is_file() {
-        Ok(p)
-    } else {
-        Err(CliError::msg(format!(
-            "{name} not found next to {} (looked for {}); run `cargo build --release --workspace`",
+    procs::sibling(name).ok_or_else(|| {
+        let me = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("omm"));
+        CliError::msg(format!(
+            "{name} not found next to {}; run `cargo build --release --workspace`",
             me.display(),
-            p.display()
-        )))
-    }
+        ))
+    })
 }
 
 fn read_json(path: &Path) -> Result<Value, String> {
@@ -442,30 +337,11 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         "--cpu".into(),
         plant_cpu.to_string(),
     ]);
-    let mut plant = Proc::spawn("omm-plant", &plant_exe, &plant_args, dir.join("plant.log"))?;
-
+    let mut plant = spawn("omm-plant", &plant_exe, &plant_args, dir.join("plant.log"))?;
     // Wait until the plant has opened its services (or died).
-    let t0 = Instant::now();
-    loop {
-        if let Some(s) = plant.poll() {
-            return Err(CliError::msg(format!(
-                "omm-plant failed at start-up ({}): {}",
-                describe(s),
-                plant.tail()
-            )));
-        }
-        if plant.log_text().contains(PLANT_READY_MARK) {
-            break;
-        }
-        if rt::stop_requested() || t0.elapsed() > PLANT_READY {
-            plant.stop();
-            return Err(CliError::msg(format!(
-                "omm-plant did not come up within {} s: {}",
-                PLANT_READY.as_secs(),
-                plant.tail()
-            )));
-        }
-        std::thread::sleep(Duration::from_millis(5));
+    if let Err(e) = plant.wait_for_mark(PLANT_READY_MARK, PLANT_READY, &rt::stop_requested) {
+        plant.stop();
+        return Err(CliError::msg(e));
     }
 
     let ctl_args = common(&[
@@ -477,7 +353,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         ctl_cpu.to_string(),
     ]);
     let started = Instant::now();
-    let mut ctl = Proc::spawn(
+    let mut ctl = spawn(
         "omm-controller",
         &ctl_exe,
         &ctl_args,
@@ -500,7 +376,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             failure = Some(format!(
                 "omm-plant ended before the controller ({}): {}",
                 describe(s),
-                plant.tail()
+                plant.tail_lines(TAIL_LINES, "\n")
             ));
             break;
         }
@@ -525,7 +401,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
                 "{} failed ({}); its last output: {}",
                 p.name,
                 describe(s),
-                p.tail()
+                p.tail_lines(TAIL_LINES, "\n")
             )));
         }
     }
@@ -538,11 +414,15 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let ctl_summary = read_json(&dir.join("controller").join("summary.json")).map_err(|e| {
         CliError::msg(format!(
             "omm-controller wrote no summary: {e}; {}",
-            ctl.tail()
+            ctl.tail_lines(TAIL_LINES, "\n")
         ))
     })?;
-    let plant_summary = read_json(&dir.join("plant").join("summary.json"))
-        .map_err(|e| CliError::msg(format!("omm-plant wrote no summary: {e}; {}", plant.tail())))?;
+    let plant_summary = read_json(&dir.join("plant").join("summary.json")).map_err(|e| {
+        CliError::msg(format!(
+            "omm-plant wrote no summary: {e}; {}",
+            plant.tail_lines(TAIL_LINES, "\n")
+        ))
+    })?;
     let summary = merge(
         &ctl_summary,
         &plant_summary,

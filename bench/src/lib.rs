@@ -1,6 +1,8 @@
 //! Library part of the `omm` front door: the in-process simulation and the
-//! reports shared by `omm sim`, `omm run` and `omm bench`.
+//! reports shared by `omm sim`, `omm run` and `omm bench`, and the child
+//! process type of `omm run`, `omm bench` and the integration tests.
 
 pub mod plot;
+pub mod procs;
 pub mod report;
 pub mod simrun;

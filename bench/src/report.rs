@@ -1,7 +1,7 @@
 //! Outputs shared by `omm sim` and `omm run`: the trajectory CSV, the
 //! tracking-error plots (Figs. 5–8) and the summary table.
 
-use crate::plot::{line_plot, Scale, Series, COLORS};
+use crate::plot::{line_plot, Curve, COLORS};
 use crate::simrun::{Row, Tracking};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -28,14 +28,9 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
     let pts = |rows: &[Row], i: usize| -> Vec<(f64, f64)> {
         rows.iter().map(|r| (r.t, r.error[i])).collect()
     };
-    let platform: Vec<Vec<(f64, f64)>> = (0..3).map(|i| pts(first_rows, i)).collect();
     let labels = ["e_x [m]", "e_y [m]", "e_θb [rad]"];
-    let series: Vec<Series<'_>> = (0..3)
-        .map(|i| Series {
-            label: labels[i],
-            points: &platform[i],
-            color: COLORS[i],
-        })
+    let platform: Vec<Curve> = (0..3)
+        .map(|i| Curve::line(labels[i], pts(first_rows, i), COLORS[i]))
         .collect();
     let path = dir.join("platform_errors.png");
     line_plot(
@@ -43,23 +38,15 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
         &format!("Platform pose errors ({})", first_name.to_uppercase()),
         "t [s]",
         "error [m, rad]",
-        &series,
-        Scale::Linear,
-        Scale::Linear,
+        &platform,
     )?;
     written.push(path.display().to_string());
     for j in 0..3 {
-        let data: Vec<(String, Vec<(f64, f64)>)> = runs
-            .iter()
-            .map(|(n, rows)| (n.to_uppercase(), pts(rows, 3 + j)))
-            .collect();
-        let series: Vec<Series<'_>> = data
+        let joint: Vec<Curve> = runs
             .iter()
             .enumerate()
-            .map(|(k, (n, p))| Series {
-                label: n,
-                points: p,
-                color: COLORS[k % COLORS.len()],
+            .map(|(k, (n, rows))| {
+                Curve::line(n.to_uppercase(), pts(rows, 3 + j), COLORS[k % COLORS.len()])
             })
             .collect();
         let path = dir.join(format!("th{}_error.png", j + 1));
@@ -68,9 +55,7 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
             &format!("Position error of θ{}", j + 1),
             "t [s]",
             &format!("e_θ{} [rad]", j + 1),
-            &series,
-            Scale::Linear,
-            Scale::Linear,
+            &joint,
         )?;
         written.push(path.display().to_string());
     }

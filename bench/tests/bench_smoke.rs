@@ -6,8 +6,9 @@
 //! exist, parse and are consistent with each other. cyclictest and
 //! stress-ng are optional: their rows are expected only when they are on
 //! PATH. Isolated from other tests by a unique `OMM_IOX_PREFIX` and robot
-//! name; run in a temporary directory with `--no-update-results`, so it
-//! never rewrites `bench/RESULTS.md`.
+//! name. It runs from inside the repository without `--update-results` and
+//! checks that the tracked `bench/RESULTS.md` is left as it was: results go
+//! only to `--out`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -143,8 +144,11 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let out_dir = dir.join("out");
+    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let tracked = repo.join("bench").join("RESULTS.md");
+    let tracked_before = std::fs::read(&tracked).expect("bench/RESULTS.md");
     let out = Command::new(&omm)
-        .current_dir(&dir)
+        .current_dir(&repo)
         .env("OMM_IOX_PREFIX", format!("ommbs{pid}_"))
         .args([
             "bench",
@@ -154,7 +158,6 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
             "1",
             "--steps",
             "2000",
-            "--no-update-results",
         ])
         .args(["--robot", &format!("smoke{pid}")])
         .arg("--out")
@@ -261,5 +264,39 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
     for png in ["wake.png", "round_trip.png", "node_scaling.png"] {
         check_png(&out_dir.join(png));
     }
+    assert!(
+        std::fs::read(&tracked).expect("bench/RESULTS.md") == tracked_before,
+        "omm bench without --update-results rewrote {}",
+        tracked.display()
+    );
+    assert!(
+        !stdout.contains("rewrote"),
+        "without --update-results nothing outside --out is written:\n{stdout}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `--update-results` outside the repository fails at once, naming the
+/// flag, before anything is measured.
+#[test]
+fn update_results_outside_the_repository_is_refused_before_measuring() {
+    let omm = PathBuf::from(env!("CARGO_BIN_EXE_omm"));
+    let dir = std::env::temp_dir().join(format!("omm-bench-norepo-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = Command::new(&omm)
+        .current_dir(&dir)
+        .args(["bench", "--duration", "1", "--update-results", "--out"])
+        .arg(dir.join("out"))
+        .output()
+        .expect("running omm bench");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(!out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("--update-results") && stderr.contains("bench/RESULTS.md"),
+        "{stderr}"
+    );
+    assert!(!stdout.contains("rotation"), "measured anyway: {stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }

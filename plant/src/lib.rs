@@ -6,4 +6,9 @@ pub mod bridge;
 pub mod sim;
 
 pub use bridge::{Backend, Bridge, BridgeConfig, Mode, SimBackend};
+
+/// Text `omm-plant` prints on its start-up line once its services are open
+/// (`plant/src/main.rs`); launchers (`omm run`, `omm bench`) wait for it
+/// before they start the controller.
+pub const PLANT_READY_MARK: &str = "real-time set-up";
 pub use sim::{Actuation, SimPlant};

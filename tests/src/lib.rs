@@ -4,8 +4,8 @@
 //!   `omm-controller`) next to the test executable, built on first use.
 //! * [`Isolation`]: a unique iceoryx2 prefix (`OMM_IOX_PREFIX`) and robot
 //!   name per test, so tests run in parallel without seeing each other.
-//! * [`Spawned`]: a child process killed (SIGKILL) when dropped, so a failing
-//!   test leaves nothing running.
+//! * [`Spawned`]: a child process ([`omm_bench::procs::Proc`]) killed
+//!   (SIGKILL) when dropped, so a failing test leaves nothing running.
 //!
 //! Rule for every test: make each prerequisite — the binaries
 //! ([`bin_path`], which runs `cargo build` on first use), a Python venv, a
@@ -14,8 +14,9 @@
 //! step after it has started changes the counts a test asserts.
 
 use iceoryx2::prelude::SemanticString;
+use omm_bench::procs::{OnDrop, Proc};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Command, ExitStatus};
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
@@ -118,90 +119,66 @@ impl Isolation {
     }
 }
 
-/// A child process that is SIGKILLed and reaped when dropped.
+/// A child process for a test: [`omm_bench::procs::Proc`] (the one child
+/// process type of omm) with test-style failures — it panics with the
+/// child's output instead of returning errors — and SIGKILLed and reaped
+/// when dropped, so a failing test leaves nothing running.
 #[derive(Debug)]
 pub struct Spawned {
     /// What it is, for messages.
     pub name: String,
-    child: Option<Child>,
-    log: PathBuf,
+    proc: Proc,
 }
 
 impl Spawned {
     /// Starts `cmd` with stdout and stderr into `log`.
-    pub fn start(name: &str, mut cmd: Command, log: PathBuf) -> Self {
-        let out = std::fs::File::create(&log).expect("log file");
-        let err = out.try_clone().expect("log file");
-        let child = cmd
-            .stdin(Stdio::null())
-            .stdout(out)
-            .stderr(err)
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+    pub fn start(name: &str, cmd: Command, log: PathBuf) -> Self {
+        let proc = Proc::spawn_command(name, cmd, log, false)
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"))
+            .on_drop(OnDrop::Kill);
         Self {
             name: name.to_string(),
-            child: Some(child),
-            log,
+            proc,
         }
     }
 
     /// The process id.
     pub fn pid(&self) -> u32 {
-        self.child.as_ref().expect("running").id()
+        self.proc.pid()
     }
 
     /// The child's output so far.
     pub fn output(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
+        self.proc.log_text()
     }
 
     /// The exit status if it has ended.
     pub fn try_status(&mut self) -> Option<ExitStatus> {
-        self.child
-            .as_mut()
-            .and_then(|c| c.try_wait().ok().flatten())
+        self.proc.poll()
     }
 
     /// Sends `sig` (e.g. `libc::SIGTERM`, `libc::SIGKILL`).
     pub fn signal(&self, sig: i32) {
-        if let Some(c) = &self.child {
-            // SAFETY: kill(2) on our own, not yet reaped, child.
-            unsafe { libc::kill(c.id() as libc::pid_t, sig) };
-        }
+        self.proc.signal(sig);
     }
 
     /// Waits up to `timeout` for the exit; panics with the output when it
     /// does not end.
     pub fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let t0 = Instant::now();
-        loop {
-            if let Some(s) = self.try_status() {
-                return s;
-            }
-            if t0.elapsed() > timeout {
-                self.signal(libc::SIGKILL);
-                panic!(
-                    "{} did not exit within {timeout:?}; output:\n{}",
-                    self.name,
-                    self.output()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(10));
+        if let Some(s) = self.proc.wait_for(timeout) {
+            return s;
         }
+        self.proc.kill();
+        panic!(
+            "{} did not exit within {timeout:?}; output:\n{}",
+            self.name,
+            self.output()
+        );
     }
 
     /// SIGKILL and reap (what `kill -9` does to a crashed peer).
     pub fn kill9(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Drop for Spawned {
-    fn drop(&mut self) {
-        self.kill9();
+        self.proc.kill();
     }
 }
 

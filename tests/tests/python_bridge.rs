@@ -448,11 +448,7 @@ fn python_bridge_lockstep_answers_every_state() {
     // lockstep timeouts while it waited for the bridge's interpreter to
     // start (before the first state), so they are states + timeouts.
     assert_eq!(u(&cs, "states_received"), 3001, "{cs}");
-    assert_eq!(
-        u(&cs, "cycles"),
-        3001 + u(&cs, "lockstep_timeouts"),
-        "{cs}"
-    );
+    assert_eq!(u(&cs, "cycles"), 3001 + u(&cs, "lockstep_timeouts"), "{cs}");
     assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
     assert_eq!(u(&cs, "faults"), 0, "{cs}");
     assert!(u(&cs, "run_cycles") > 2900, "{cs}");

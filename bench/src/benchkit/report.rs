@@ -230,7 +230,7 @@ pub fn markdown(r: &Report, plot_dir: Option<&str>) -> String {
     let _ = writeln!(s, "# omm latency benchmark: results\n");
     let _ = writeln!(
         s,
-        "Written by `omm bench` on {} (each run rewrites this file; do not edit by hand).\n",
+        "Written by `omm bench` on {} into its `--out` directory (and into the repository's `bench/RESULTS.md` only with `--update-results`); do not edit by hand.\n",
         r.date_utc
     );
     let _ = writeln!(s, "## Machine\n");
