@@ -68,8 +68,9 @@ fn model(c: &mut Criterion) {
     g.bench_function("compute_m_c_bias", |b| {
         b.iter(|| m.compute(black_box(&q), black_box(&qd), &mut d))
     });
-    g.bench_function("mass_and_bias_newton_euler", |b| {
-        b.iter(|| m.mass_and_bias_mut(black_box(&q), black_box(&qd), &mut d))
+    // What the simulator's integrator evaluates per RK4 stage.
+    g.bench_function("arm_rows_newton_euler", |b| {
+        b.iter(|| m.arm_rows_mut(black_box(&q), black_box(&qd), &mut d))
     });
     g.finish();
     let s = Scenario::paper();

@@ -280,28 +280,12 @@ impl Model {
         })
     }
 
-    /// `M(q)` into `d.m` and the bias `C(q, q̇) q̇ + G(q)` into `d.bias`, the
-    /// latter in the Newton–Euler form `Σ_b m_b Jvbᵀ (J̇vb q̇)` (equal to the
-    /// Christoffel form because every `Jω` is constant; the test
-    /// `christoffel_bias_matches_newton_euler` checks it). About an order of
-    /// magnitude cheaper than [`Model::compute`]; `d.c` and `d.dm` are not
-    /// touched. Used by the simulator's integrator.
-    ///
-    /// Real-time safe: no allocation.
-    pub fn mass_and_bias_mut(&self, q: &Vector6<f64>, qd: &Vector6<f64>, d: &mut ModelData) {
-        self.mass_matrix_mut(q, d);
-        let acc = self.velocity_accelerations(qd, d);
-        let mut out = Vector6::zeros();
-        for b in 0..3 {
-            out += self.m[b] * d.jv[b].transpose() * acc[b];
-        }
-        d.g = self.gravity(q);
-        d.bias = out + d.g;
-    }
-
     /// The arm rows (3..6) of `M(q)` and of the bias `C q̇ + G` — all that the
-    /// simulator's arm equation needs — in the Newton–Euler form of
-    /// [`Model::mass_and_bias_mut`], at about half its cost. Returns
+    /// simulator's arm equation needs — with the bias in the Newton–Euler
+    /// form `Σ_b m_b Jvbᵀ (J̇vb q̇)` (equal to the Christoffel form because
+    /// every `Jω` is constant; [`Model::velocity_product_newton_euler`] and
+    /// its test check that), an order of magnitude cheaper than
+    /// [`Model::compute`]. Returns
     /// `([M21 M22], [C q̇ + G]arm)`.
     ///
     /// Real-time safe: no allocation.
@@ -389,8 +373,13 @@ impl Model {
         qd: &Vector6<f64>,
     ) -> Vector6<f64> {
         let mut d = ModelData::new();
-        self.mass_and_bias_mut(q, qd, &mut d);
-        d.bias - d.g
+        self.kinematics(q, &mut d);
+        let acc = self.velocity_accelerations(qd, &d);
+        let mut out = Vector6::zeros();
+        for b in 0..3 {
+            out += self.m[b] * d.jv[b].transpose() * acc[b];
+        }
+        out
     }
 
     /// Forward dynamics `q̈ = M⁻¹ (τ − C q̇ − G)` (Cholesky; `None` if M is

@@ -485,16 +485,6 @@ pub fn mem_usage() -> MemUsage {
     }
 }
 
-/// `VmRSS` of this process [KiB]. Not real-time safe.
-pub fn rss_kb() -> u64 {
-    mem_usage().rss_kb
-}
-
-/// `VmHWM` (peak RSS) of this process [KiB]. Not real-time safe.
-pub fn hwm_kb() -> u64 {
-    mem_usage().hwm_kb
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -561,6 +551,5 @@ mod tests {
         assert_eq!(stop_signal(), libc::SIGTERM);
         let m = mem_usage();
         assert!(m.rss_kb > 0 && m.hwm_kb >= m.rss_kb, "{m:?}");
-        assert!(rss_kb() > 0);
     }
 }
