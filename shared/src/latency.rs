@@ -113,12 +113,6 @@ impl LatencyHistogram {
         self.hist.is_empty()
     }
 
-    /// Forgets every value (keeps the allocation). Real-time safe.
-    pub fn reset(&mut self) {
-        self.hist.reset();
-        self.saturated = 0;
-    }
-
     /// Adds every value of `other` (same bounds, so it cannot fail).
     pub fn add(&mut self, other: &LatencyHistogram) {
         self.hist
@@ -390,6 +384,9 @@ impl IntervalLog {
             slots,
             done: AtomicBool::new(false),
         });
+        // One histogram per tag in every frame: counted here, before the
+        // writer thread exists, so no frame is read to learn it.
+        let metrics = tags.len();
         let wall = SystemTime::now();
         let tags: Vec<String> = tags.iter().map(|t| t.to_string()).collect();
         let sh = Arc::clone(&shared);
@@ -398,7 +395,7 @@ impl IntervalLog {
             .stack_size(512 * 1024)
             .spawn(move || writer_thread(sh, file, tags, wall, base_mono_ns))?;
         Ok(Self {
-            metrics: shared.slots[0].frame_len(),
+            metrics,
             shared,
             cur: 0,
             interval_ns,
@@ -494,14 +491,6 @@ impl Drop for IntervalLog {
     fn drop(&mut self) {
         // Without finish(): let the writer drain what it has and end.
         self.shared.done.store(true, Ordering::Release);
-    }
-}
-
-impl Slot {
-    fn frame_len(&self) -> usize {
-        // SAFETY: called at construction, before any other thread runs on it
-        // (the writer only touches SLOT_WRITER slots; all are SLOT_LOOP now).
-        unsafe { (*self.frame.get()).hists.len() }
     }
 }
 
