@@ -3,6 +3,7 @@
 //! [`bridge::Backend`] — behind the ABI v1 services (`omm-plant`).
 
 pub mod bridge;
+pub mod cli;
 pub mod sim;
 
 pub use bridge::{Backend, Bridge, BridgeConfig, Mode, SimBackend};

@@ -60,7 +60,7 @@ fn usage(message: String) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match omm_shared::cli::parse_args(usage) {
+    let args: Args = match omm_plant::cli::parse_args(usage) {
         Ok(a) => a,
         Err(code) => return code,
     };

@@ -4,7 +4,6 @@
 //! (trajectory, friction, disturbance) and the ABI v1 sample types.
 
 pub mod abi;
-pub mod cli;
 pub mod dynamics;
 pub mod ipc;
 pub mod kinematics;

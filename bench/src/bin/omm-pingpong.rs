@@ -97,7 +97,7 @@ fn other_cpu(cpu: usize) -> Option<usize> {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match omm_shared::cli::parse_args(usage) {
+    let args: Args = match omm_plant::cli::parse_args(usage) {
         Ok(a) => a,
         Err(code) => return code,
     };

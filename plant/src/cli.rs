@@ -1,5 +1,11 @@
-//! Command-line parsing common to the omm processes (`omm-plant`,
-//! `omm-pingpong`): not in the loop.
+//! Command-line parsing common to the processes built on the bridge
+//! runtime (`omm-plant`, a Rust hardware bridge, and `omm-pingpong` in
+//! omm-bench, which depends on this crate): not in the loop.
+//!
+//! It lives here rather than in `omm-shared` so that the model/ABI crate
+//! does not depend on clap, and rather than in a crate of its own because
+//! it is one function that every user already reaches through
+//! `omm-plant` (`omm-controller` parses its flags with clap directly, merged with its config file).
 
 use std::process::ExitCode;
 
