@@ -513,14 +513,30 @@ mod tests {
         assert!(Step::not_requested("x", "y").warning().is_none());
     }
 
+    /// A CPU this process may run on (its cpuset need not contain CPU 0).
+    fn allowed_cpu() -> usize {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
+        // fills at most size_of::<cpu_set_t>() bytes of it.
+        let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+        let r = unsafe {
+            libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set)
+        };
+        assert_eq!(r, 0, "sched_getaffinity: {}", errno_text(last_errno()));
+        (0..libc::CPU_SETSIZE as usize)
+            // SAFETY: `c` is below CPU_SETSIZE, the set's capacity.
+            .find(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+            .expect("the process may run on at least one CPU")
+    }
+
     #[test]
     fn setup_reports_every_step() {
-        let report = std::thread::spawn(|| {
+        let cpu = allowed_cpu();
+        let report = std::thread::spawn(move || {
             setup_thread(&RtRequest {
                 thread_name: Some("omm-rt-test".into()),
                 lock_memory: false,
                 priority: 0,
-                cpu: Some(0),
+                cpu: Some(cpu),
                 prefault_stack_kib: 64,
             })
         })

@@ -288,13 +288,15 @@ fn killing_the_controller_puts_the_plant_in_safe_state_until_a_new_controller_st
 fn omm_run_lockstep_smoke_writes_the_merged_summary() {
     let iso = Isolation::new("run");
     let out = temp_dir("omm-run");
+    // 12 s: past the paper scenario's settle time (10 s), so the tracking
+    // statistics have samples; lockstep runs it in well under a second.
     let mut cmd = iso.command("omm");
     cmd.args([
         "run",
         "--mode",
         "lockstep",
         "--duration",
-        "3",
+        "12",
         "--robot",
         &iso.robot,
         "--out",
@@ -304,10 +306,30 @@ fn omm_run_lockstep_smoke_writes_the_merged_summary() {
     let status = run.wait(Duration::from_secs(120));
     assert!(status.success(), "omm run: {status:?}\n{}", run.output());
     let s = read_json(&out.join("summary.json"));
-    for key in ["cycles", "overruns", "hold_cycles"] {
-        assert!(s[key].is_u64(), "{key}: {s}");
+    // 12 s at 1 kHz: states 1..=12001, each answered once; no deadlines in
+    // lockstep, so no overruns; nothing skipped, nothing faulted.
+    assert_eq!(u64_of(&s, "cycles"), 12_001, "{s}");
+    assert_eq!(u64_of(&s, "overruns"), 0, "{s}");
+    assert_eq!(u64_of(&s, "seq_gaps"), 0, "{s}");
+    assert_eq!(u64_of(&s, "faults"), 0, "{s}");
+    // Hold only while arming at start-up: `rearm_good_states` good states
+    // are needed and the last of them is answered with Run, so the first
+    // N − 1 are held (the final shutdown Hold is not a loop cycle).
+    let rearm = u64::from(omm_controller::config::ControllerConfig::default().rearm_good_states);
+    assert_eq!(u64_of(&s, "hold_cycles"), rearm - 1, "{s}");
+    assert_eq!(u64_of(&s["plant"], "states_answered"), 12_001, "{s}");
+    // Tracking over 10..12 s: AHC keeps every arm joint within 0.1 rad RMS
+    // (CTC's RMS on this scenario is 0.26 / 0.27 / 0.50 rad, docs/controller.md)
+    // and the platform, a kinematic loop on the wheels, within 1 mm.
+    let rms = f64s(&s["tracking"]["rms_after_settle"]);
+    assert!(u64_of(&s["tracking"], "samples") > 1000, "{s}");
+    for (i, bound) in [1e-3, 1e-3, 1e-3, 0.1, 0.1, 0.1].into_iter().enumerate() {
+        assert!(
+            rms[i].is_finite() && rms[i] < bound,
+            "rms_after_settle[{i}] = {} ≥ {bound}: {s}",
+            rms[i]
+        );
     }
-    assert!(u64_of(&s, "cycles") >= 3000, "{s}");
     let t = &s["tracking"];
     assert_eq!(f64s(&t["rms_after_settle"]).len(), 6, "{s}");
     assert_eq!(f64s(&t["max_after_settle"]).len(), 6, "{s}");

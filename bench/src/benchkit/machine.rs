@@ -52,15 +52,41 @@ fn config_set(cfg: &str, key: &str) -> bool {
     cfg.lines().any(|l| l.trim() == format!("{key}=y"))
 }
 
+/// What the kernel says about its preemption model at run time.
+#[derive(Debug, Default)]
+struct PreemptFiles {
+    /// `/sys/kernel/realtime` (`1` on PREEMPT_RT).
+    realtime: Option<String>,
+    /// `/sys/kernel/debug/sched/preempt` (dynamic preemption switch).
+    debug_preempt: Option<String>,
+    /// `/proc/cmdline`.
+    cmdline: String,
+}
+
+impl PreemptFiles {
+    fn read() -> Self {
+        Self {
+            realtime: read("/sys/kernel/realtime"),
+            debug_preempt: read("/sys/kernel/debug/sched/preempt"),
+            cmdline: read("/proc/cmdline").unwrap_or_default(),
+        }
+    }
+}
+
+/// Describes the preemption model of this machine (see [`preemption_from`]).
+fn preemption(version: &str, cfg: Option<&str>) -> String {
+    preemption_from(&PreemptFiles::read(), version, cfg)
+}
+
 /// Describes the preemption model from `/sys/kernel/realtime`, the dynamic
 /// preemption switch in debugfs, `preempt=` on the command line, the kernel
 /// configuration and `uname -v`, in that order of authority.
-fn preemption(version: &str, cfg: Option<&str>) -> String {
-    if read("/sys/kernel/realtime").as_deref() == Some("1") {
+fn preemption_from(files: &PreemptFiles, version: &str, cfg: Option<&str>) -> String {
+    if files.realtime.as_deref() == Some("1") {
         return "PREEMPT_RT (/sys/kernel/realtime = 1)".into();
     }
     let mut parts = Vec::new();
-    if let Some(dynamic) = read("/sys/kernel/debug/sched/preempt") {
+    if let Some(dynamic) = &files.debug_preempt {
         // e.g. "none (voluntary) full": the current mode is in parentheses.
         if let Some(cur) = dynamic
             .split_whitespace()
@@ -70,8 +96,8 @@ fn preemption(version: &str, cfg: Option<&str>) -> String {
             return format!("PREEMPT_DYNAMIC, current mode {cur} (/sys/kernel/debug/sched/preempt); not PREEMPT_RT");
         }
     }
-    let cmdline = read("/proc/cmdline").unwrap_or_default();
-    let preempt_arg = cmdline
+    let preempt_arg = files
+        .cmdline
         .split_whitespace()
         .take_while(|w| *w != "--")
         .find_map(|w| w.strip_prefix("preempt="))
@@ -159,20 +185,66 @@ mod tests {
     use super::*;
 
     #[test]
-    fn preemption_from_config_and_uname() {
+    fn preemption_from_each_source_in_order_of_authority() {
+        let none = PreemptFiles::default();
         let cfg = "CONFIG_PREEMPT_NONE=y\nCONFIG_PREEMPT_DYNAMIC=y\n# CONFIG_PREEMPT is not set\n";
-        let p = preemption("#1 SMP PREEMPT_DYNAMIC", Some(cfg));
-        if read("/sys/kernel/realtime").is_none()
-            && read("/sys/kernel/debug/sched/preempt").is_none()
-            && !read("/proc/cmdline")
-                .unwrap_or_default()
-                .contains("preempt=")
-        {
-            assert!(p.starts_with("PREEMPT_DYNAMIC, mode none"), "{p}");
-            let p = preemption("#1 SMP PREEMPT_DYNAMIC", None);
-            assert!(p.contains("from uname -v"), "{p}");
-        }
+        let uname = "#1 SMP PREEMPT_DYNAMIC";
+        // Build default of a dynamic kernel, nothing on the command line.
+        let p = preemption_from(&none, uname, Some(cfg));
+        assert!(
+            p.starts_with("PREEMPT_DYNAMIC, mode none (build default CONFIG_PREEMPT_NONE=y"),
+            "{p}"
+        );
+        assert!(p.ends_with("not PREEMPT_RT"), "{p}");
+        // preempt= on the command line overrides the build default.
+        let cmdline = PreemptFiles {
+            cmdline: "root=/dev/vda preempt=full quiet".into(),
+            ..PreemptFiles::default()
+        };
+        let p = preemption_from(&cmdline, uname, Some(cfg));
+        assert!(
+            p.starts_with("PREEMPT_DYNAMIC, mode full (preempt=full"),
+            "{p}"
+        );
+        // The debugfs switch names the current mode, above both.
+        let debugfs = PreemptFiles {
+            debug_preempt: Some("none (voluntary) full".into()),
+            ..cmdline
+        };
+        let p = preemption_from(&debugfs, uname, Some(cfg));
+        assert!(
+            p.starts_with("PREEMPT_DYNAMIC, current mode voluntary"),
+            "{p}"
+        );
+        // /sys/kernel/realtime = 1 is PREEMPT_RT, whatever else says.
+        let rt = PreemptFiles {
+            realtime: Some("1".into()),
+            ..debugfs
+        };
+        assert_eq!(
+            preemption_from(&rt, uname, Some(cfg)),
+            "PREEMPT_RT (/sys/kernel/realtime = 1)"
+        );
+        // CONFIG_PREEMPT_RT without the sysfs flag.
+        let p = preemption_from(&none, uname, Some("CONFIG_PREEMPT_RT=y\n"));
+        assert_eq!(p, "PREEMPT_RT (CONFIG_PREEMPT_RT=y)");
+        // No configuration: only uname -v is left.
+        let p = preemption_from(&none, uname, None);
+        assert_eq!(
+            p,
+            "PREEMPT_DYNAMIC (mode unknown), from uname -v; not PREEMPT_RT"
+        );
+        let p = preemption_from(&none, "#1 SMP", None);
+        assert!(p.starts_with("none or voluntary"), "{p}");
+    }
+
+    #[test]
+    fn describe_reads_this_machine() {
         let m = describe();
-        assert!(m.cpus >= 1 && !m.kernel_release.is_empty());
+        assert!(m.cpus >= 1 && !m.kernel_release.is_empty(), "{m:?}");
+        assert!(
+            m.preemption.contains("PREEMPT") || m.preemption.contains("none"),
+            "{m:?}"
+        );
     }
 }
