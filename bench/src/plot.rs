@@ -321,9 +321,6 @@ pub fn line_plot(
 /// Latency [µs, log] against percentile (HdrHistogram's 1/(1−p) axis).
 /// Curve points are `(1/(1−p), µs)` (see `hist::percentile_curve`).
 pub fn percentile_plot(path: &Path, title: &str, curves: &[Curve]) -> Result<(), String> {
-    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(&e))?;
     // x = 1/(1−p) on a log axis, up to the next power of ten past the max.
     let x_max = curves
         .iter()
@@ -332,37 +329,19 @@ pub fn percentile_plot(path: &Path, title: &str, curves: &[Curve]) -> Result<(),
         .log10()
         .ceil()
         .max(2.0);
-    let (y0, y1) = y_range(curves);
     let x_ticks: Vec<f64> = (0..=x_max as i32).map(|k| 10f64.powi(k)).collect();
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 26))
-        .margin(20)
-        .margin_right(60)
-        .x_label_area_size(60)
-        .y_label_area_size(95)
-        .build_cartesian_2d(
-            (1.0..10f64.powf(x_max))
-                .log_scale()
-                .with_key_points(x_ticks),
-            (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
-        )
-        .map_err(|e| err(&e))?;
-    chart
-        .configure_mesh()
-        .x_desc("percentile (log scale of 1/(1−p): each tick is 10× rarer)")
-        .y_desc("latency (log scale)")
-        .x_label_formatter(&|x| percent_label(x.log10()))
-        .y_label_formatter(&|y| duration_label(*y))
-        .label_style(("sans-serif", 18))
-        .axis_desc_style(("sans-serif", 19))
-        .light_line_style(WHITE)
-        .bold_line_style(BLACK.mix(0.15))
-        .draw()
-        .map_err(|e| err(&e))?;
-    draw_curves!(chart, curves, err, true);
-    draw_legend(&mut chart).map_err(|e| err(&e))?;
-    root.present().map_err(|e| err(&e))?;
-    Ok(())
+    log_log_plot(
+        path,
+        title,
+        LogAxis {
+            range: 1.0..10f64.powf(x_max),
+            ticks: x_ticks,
+            desc: "percentile (log scale of 1/(1−p): each tick is 10× rarer)",
+            label: &|x| percent_label(x.log10()),
+        },
+        "latency (log scale)",
+        curves,
+    )
 }
 
 /// Step cost [µs, log] against RBF node count (log), ticks at `nodes`.
@@ -373,11 +352,41 @@ pub fn scaling_plot(
     nodes: &[usize],
     curves: &[Curve],
 ) -> Result<(), String> {
+    let lo = nodes.iter().copied().min().unwrap_or(1).max(1) as f64;
+    let hi = nodes.iter().copied().max().unwrap_or(10).max(2) as f64;
+    log_log_plot(
+        path,
+        title,
+        LogAxis {
+            range: lo / 1.3..hi * 1.6,
+            ticks: nodes.iter().map(|&n| n as f64).collect(),
+            desc: "RBF nodes (log scale)",
+            label: &|x| format!("{}", x.round() as u64),
+        },
+        "time of one controller step (log scale)",
+        curves,
+    )
+}
+
+/// The x axis of a log-log plot.
+struct LogAxis<'a> {
+    range: std::ops::Range<f64>,
+    ticks: Vec<f64>,
+    desc: &'a str,
+    label: &'a dyn Fn(&f64) -> String,
+}
+
+/// Curves in µs on a log y axis (1-2-5 ticks) against a log x axis.
+fn log_log_plot(
+    path: &Path,
+    title: &str,
+    x: LogAxis<'_>,
+    y_desc: &str,
+    curves: &[Curve],
+) -> Result<(), String> {
     let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(&e))?;
-    let lo = nodes.iter().copied().min().unwrap_or(1).max(1) as f64;
-    let hi = nodes.iter().copied().max().unwrap_or(10).max(2) as f64;
     let (y0, y1) = y_range(curves);
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 26))
@@ -386,17 +395,15 @@ pub fn scaling_plot(
         .x_label_area_size(60)
         .y_label_area_size(95)
         .build_cartesian_2d(
-            (lo / 1.3..hi * 1.6)
-                .log_scale()
-                .with_key_points(nodes.iter().map(|&n| n as f64).collect()),
+            x.range.log_scale().with_key_points(x.ticks),
             (y0..y1).log_scale().with_key_points(log_ticks(y0, y1)),
         )
         .map_err(|e| err(&e))?;
     chart
         .configure_mesh()
-        .x_desc("RBF nodes (log scale)")
-        .y_desc("time of one controller step (log scale)")
-        .x_label_formatter(&|x| format!("{}", x.round() as u64))
+        .x_desc(x.desc)
+        .y_desc(y_desc)
+        .x_label_formatter(x.label)
         .y_label_formatter(&|y| duration_label(*y))
         .label_style(("sans-serif", 18))
         .axis_desc_style(("sans-serif", 19))
