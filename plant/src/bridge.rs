@@ -35,7 +35,7 @@
 //! }
 //! ```
 //!
-//! # Per period (docs/timing.md, docs/safety.md)
+//! # Per period (`docs/timing.md`, `docs/safety.md`)
 //!
 //! Realtime and lockstep:
 //!
@@ -234,7 +234,7 @@ impl Backend for SimBackend {
     }
 }
 
-/// Timing mode (docs/timing.md).
+/// Timing mode (`docs/timing.md`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
     /// Free-run at the period on absolute deadlines.
@@ -385,7 +385,7 @@ pub enum Verdict {
     NonFinite,
 }
 
-/// Judges the command in force at `now_ns` (DESIGN.md section 4);
+/// Judges the command in force at `now_ns` (`docs/safety.md`);
 /// `check_expiry = false` skips the `valid_until_ns` test (lockstep).
 ///
 /// Real-time safe: no allocation.

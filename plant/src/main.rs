@@ -73,7 +73,7 @@ fn usage(message: String) -> ExitCode {
 }
 
 fn main() -> ExitCode {
-    let args: Args = match omm_shared::cli::parse_args(usage) {
+    let args: Args = match omm_plant::cli::parse_args(usage) {
         Ok(a) => a,
         Err(code) => return code,
     };
@@ -152,10 +152,11 @@ fn main() -> ExitCode {
         eprintln!("omm-plant: {w}");
     }
     eprintln!(
-        "omm-plant: robot '{}', {} mode, scenario '{}'; real-time set-up {}",
+        "omm-plant: robot '{}', {} mode, scenario '{}'; {} {}",
         args.robot,
         mode.name(),
         scenario.name,
+        omm_plant::PLANT_READY_MARK,
         report.one_line()
     );
     let result = bridge.run(&rt::stop_requested);
