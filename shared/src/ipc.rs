@@ -190,6 +190,24 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
         &self.name
     }
 
+    /// Publishers connected to the publish-subscribe service now (all
+    /// processes). Real-time safe: reads shared memory, no allocation.
+    pub fn number_of_publishers(&self) -> usize {
+        self.ps.dynamic_config().number_of_publishers()
+    }
+
+    /// Subscribers connected to the publish-subscribe service now.
+    /// Real-time safe.
+    pub fn number_of_subscribers(&self) -> usize {
+        self.ps.dynamic_config().number_of_subscribers()
+    }
+
+    /// Listeners connected to the event service of the same name now.
+    /// Real-time safe.
+    pub fn number_of_listeners(&self) -> usize {
+        self.ev.dynamic_config().number_of_listeners()
+    }
+
     /// A publisher + notifier. `PublisherLimit` when the service is full.
     pub fn sender(&self) -> Result<Sender<T>, IpcError> {
         let publisher = match self.ps.publisher_builder().create() {
