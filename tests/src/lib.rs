@@ -6,8 +6,14 @@
 //!   name per test, so tests run in parallel without seeing each other.
 //! * [`Spawned`]: a child process killed (SIGKILL) when dropped, so a failing
 //!   test leaves nothing running.
+//! * [`Monitor`]: the test's own subscriber to a robot's command and state
+//!   services (as any third-party tool may attach).
+//! * [`capi_lib_dir`], [`c_bridge_examples`]: `libomm_bridge` and the
+//!   example C/C++ bridges built with the system compilers.
 
 use iceoryx2::prelude::SemanticString;
+use omm_shared::abi::{command_service, qos, state_service, PlantState};
+use omm_shared::ipc::{self, Channel, Receiver};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -225,4 +231,147 @@ pub fn temp_dir(tag: &str) -> PathBuf {
 pub fn read_json(path: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// Upper bound for anything that should happen "within a few cycles" (a
+/// bound after which a test gives up, not a measurement).
+pub const SOON: Duration = Duration::from_secs(20);
+
+/// The test's own view of a robot's command and state services (a monitor,
+/// as any third-party tool may attach).
+pub struct Monitor {
+    /// Commands of the robot.
+    pub cmd: Receiver<omm_shared::abi::Command>,
+    /// States of the robot.
+    pub state: Receiver<PlantState>,
+    // Declared last: dropped after the ports.
+    _cmd_ch: Channel<omm_shared::abi::Command>,
+    _state_ch: Channel<PlantState>,
+    _node: iceoryx2::node::Node<ipc::Ipc>,
+}
+
+impl std::fmt::Debug for Monitor {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Monitor")
+    }
+}
+
+impl Monitor {
+    /// Subscribes to `iso`'s robot.
+    pub fn new(iso: &Isolation) -> Self {
+        ipc::init_logging();
+        let node = ipc::create_node("omm-test-monitor", &iso.iox_config()).expect("node");
+        let cmd_ch = Channel::<omm_shared::abi::Command>::open(
+            &node,
+            &command_service(&iso.robot),
+            qos::COMMAND_MAX_PUBLISHERS,
+        )
+        .expect("command service");
+        let state_ch =
+            Channel::<PlantState>::open(&node, &state_service(&iso.robot), qos::MAX_PUBLISHERS)
+                .expect("state service");
+        Self {
+            cmd: cmd_ch.receiver().expect("command subscriber"),
+            state: state_ch.receiver().expect("state subscriber"),
+            _cmd_ch: cmd_ch,
+            _state_ch: state_ch,
+            _node: node,
+        }
+    }
+
+    /// Polls commands until `f` returns `Some` (or [`SOON`] passes).
+    pub fn until_command<T>(&self, what: &str, mut f: impl FnMut(&omm_shared::abi::Command) -> Option<T>) -> T {
+        poll_until(SOON, || self.cmd.newest().and_then(|c| f(&c)))
+            .unwrap_or_else(|| panic!("no command {what} within {SOON:?}"))
+    }
+
+    /// Polls states until `f` returns `Some` (or [`SOON`] passes).
+    pub fn until_state<T>(&self, what: &str, mut f: impl FnMut(&PlantState) -> Option<T>) -> T {
+        poll_until(SOON, || self.state.newest().and_then(|s| f(&s)))
+            .unwrap_or_else(|| panic!("no state {what} within {SOON:?}"))
+    }
+}
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// `target/<profile>/`, holding `libomm_bridge.so` and `libomm_bridge.a`:
+/// the first call runs `cargo build -p omm-bridge-capi` in this profile
+/// (`cargo test` builds a dependency's rlib only), unless
+/// `OMM_TEST_NO_BUILD=1`.
+pub fn capi_lib_dir() -> PathBuf {
+    static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
+    let dir = bin_path("omm-controller")
+        .parent()
+        .expect("profile dir")
+        .to_path_buf();
+    let built = BUILT.get_or_init(|| {
+        if std::env::var_os("OMM_TEST_NO_BUILD").is_some() {
+            return Ok(());
+        }
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| env!("CARGO").to_string());
+        let mut cmd = Command::new(cargo);
+        cmd.current_dir(repo_root())
+            .args(["build", "--lib", "-p", "omm-bridge-capi"]);
+        match dir.file_name().and_then(|n| n.to_str()) {
+            Some("release") => {
+                cmd.arg("--release");
+            }
+            Some("debug") | None => {}
+            Some(other) => {
+                cmd.args(["--profile", other]);
+            }
+        }
+        let out = cmd.output().map_err(|e| format!("running cargo: {e}"))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(String::from_utf8_lossy(&out.stderr).into_owned())
+        }
+    });
+    if let Err(e) = built {
+        panic!("building libomm_bridge failed: {e}");
+    }
+    for lib in ["libomm_bridge.so", "libomm_bridge.a"] {
+        assert!(dir.join(lib).is_file(), "{} not found", dir.join(lib).display());
+    }
+    dir
+}
+
+/// The example bridges, built once per test binary with `make -C
+/// examples/c-bridge` and the system `cc` / `c++` (or `CC` / `CXX`) against
+/// this build's `libomm_bridge`: `(omm-c-bridge, omm-cpp-bridge)`. Build
+/// them before starting any timed process. Panics with the compiler's
+/// output when the build fails (it never skips).
+pub fn c_bridge_examples() -> (PathBuf, PathBuf) {
+    static BUILT: OnceLock<Result<(), String>> = OnceLock::new();
+    let lib = capi_lib_dir();
+    let dir = repo_root().join("examples").join("c-bridge");
+    let built = BUILT.get_or_init(|| {
+        let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+        let cxx = std::env::var("CXX").unwrap_or_else(|_| "c++".into());
+        let out = Command::new("make")
+            .arg("-C")
+            .arg(&dir)
+            .arg(format!("LIBDIR={}", lib.display()))
+            .arg(format!("CC={cc}"))
+            .arg(format!("CXX={cxx}"))
+            .output()
+            .map_err(|e| format!("cannot run make (install make, gcc, g++; .ci/run does): {e}"))?;
+        if out.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "{}{}",
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        }
+    });
+    if let Err(e) = built {
+        panic!("make -C examples/c-bridge failed:\n{e}");
+    }
+    (dir.join("omm-c-bridge"), dir.join("omm-cpp-bridge"))
 }

@@ -13,26 +13,17 @@
 //! which a test gives up, not measurements. Each test has its own iceoryx2
 //! prefix and robot name ([`Isolation`]).
 
-use omm_shared::abi::{
-    command_service, qos, state_service, Command, PlantState, MODE_HOLD, MODE_RUN,
-    STATUS_SAFE_STATE, STATUS_SIMULATED,
-};
-use omm_shared::ipc::{self, Channel, Receiver};
+use omm_shared::abi::{MODE_HOLD, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
+use omm_shared::ipc;
 use omm_shared::kinematics::{platform_rates, wheel_jacobian};
 use omm_shared::params::RobotParams;
-use omm_tests::{bin_path, poll_until, read_json, temp_dir, Isolation, Spawned};
+use omm_tests::{bin_path, read_json, repo_root, temp_dir, Isolation, Monitor, Spawned, SOON};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-/// Upper bound for anything that should happen "within a few cycles".
-const SOON: Duration = Duration::from_secs(20);
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
 
 /// `target/` of this build (the parent of `target/<profile>/`).
 fn target_dir() -> PathBuf {
@@ -123,52 +114,6 @@ fn stop(p: &mut Spawned) {
         p.name,
         p.output()
     );
-}
-
-/// The test's own view of the command and state services (a monitor, as
-/// any third-party tool may attach).
-struct Monitor {
-    cmd: Receiver<Command>,
-    state: Receiver<PlantState>,
-    // Declared last: dropped after the ports.
-    _cmd_ch: Channel<Command>,
-    _state_ch: Channel<PlantState>,
-    _node: iceoryx2::node::Node<ipc::Ipc>,
-}
-
-impl Monitor {
-    fn new(iso: &Isolation) -> Self {
-        ipc::init_logging();
-        let node = ipc::create_node("omm-test-monitor", &iso.iox_config()).expect("node");
-        let cmd_ch = Channel::<Command>::open(
-            &node,
-            &command_service(&iso.robot),
-            qos::COMMAND_MAX_PUBLISHERS,
-        )
-        .expect("command service");
-        let state_ch =
-            Channel::<PlantState>::open(&node, &state_service(&iso.robot), qos::MAX_PUBLISHERS)
-                .expect("state service");
-        Self {
-            cmd: cmd_ch.receiver().expect("command subscriber"),
-            state: state_ch.receiver().expect("state subscriber"),
-            _cmd_ch: cmd_ch,
-            _state_ch: state_ch,
-            _node: node,
-        }
-    }
-
-    /// Polls commands until `f` returns `Some` (or `SOON` passes).
-    fn until_command<T>(&self, what: &str, mut f: impl FnMut(&Command) -> Option<T>) -> T {
-        poll_until(SOON, || self.cmd.newest().and_then(|c| f(&c)))
-            .unwrap_or_else(|| panic!("no command {what} within {SOON:?}"))
-    }
-
-    /// Polls states until `f` returns `Some` (or `SOON` passes).
-    fn until_state<T>(&self, what: &str, mut f: impl FnMut(&PlantState) -> Option<T>) -> T {
-        poll_until(SOON, || self.state.newest().and_then(|s| f(&s)))
-            .unwrap_or_else(|| panic!("no state {what} within {SOON:?}"))
-    }
 }
 
 /// Checks a bridge report: states 1..=last_seq published, commands answered
@@ -499,41 +444,4 @@ fn python_wheel_kinematics_match_rust() {
             );
         }
     }
-}
-
-/// The C bridge skeleton (`examples/c-bridge/bridge.c`) compiles against
-/// `shared/include/omm_abi.h` with its iceoryx2 part stubbed out
-/// (`-DOMM_BRIDGE_NO_IOX2`): the iceoryx2 C binding is not installable here
-/// (examples/c-bridge/README.md), but the omm side cannot rot. Needs `cc`
-/// (as the ABI drift test does); fails, never skips, without it.
-#[test]
-fn c_bridge_skeleton_compiles_against_omm_abi_h() {
-    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
-    let obj = temp_dir("c-bridge").join("bridge.o");
-    let o = Process::new(&cc)
-        .args([
-            "-std=c11",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-DOMM_BRIDGE_NO_IOX2",
-            "-I",
-        ])
-        .arg(repo_root().join("shared").join("include"))
-        .arg("-c")
-        .arg(
-            repo_root()
-                .join("examples")
-                .join("c-bridge")
-                .join("bridge.c"),
-        )
-        .arg("-o")
-        .arg(&obj)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run '{cc}' (install gcc; CI installs it): {e}"));
-    assert!(
-        o.status.success(),
-        "examples/c-bridge/bridge.c does not compile against omm_abi.h:\n{}",
-        String::from_utf8_lossy(&o.stderr)
-    );
 }

@@ -1,0 +1,294 @@
+//! The example bridges on `libomm_bridge` — `omm-c-bridge` (C, the runtime
+//! API) and `omm-cpp-bridge` (C++17, the port API through `omm_bridge.hpp`)
+//! — built with the system compilers (`make -C examples/c-bridge`) and run
+//! against the real `omm-controller` (issue 15).
+//!
+//! Behaviour only, never timing: the time limits are generous bounds after
+//! which a test gives up. Each test has its own iceoryx2 prefix and robot
+//! name ([`Isolation`]). The examples are built before any process starts.
+
+use omm_shared::abi::{MODE_HOLD, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
+use omm_tests::{c_bridge_examples, read_json, temp_dir, Isolation, Monitor, Spawned, SOON};
+use serde_json::Value;
+use std::path::Path;
+use std::process::Command as Process;
+use std::time::{Duration, Instant};
+
+fn c_bridge(iso: &Isolation, mode: &str, out: &Path, log: &Path, extra: &[&str]) -> Spawned {
+    let (c, _) = c_bridge_examples();
+    let mut p = Process::new(c);
+    p.args(["--robot", &iso.robot, "--mode", mode, "--out"])
+        .arg(out)
+        .args(extra)
+        .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+    Spawned::start("omm-c-bridge", p, log.to_path_buf())
+}
+
+fn controller(iso: &Isolation, mode: &str, out: &Path, log: &Path, extra: &[&str]) -> Spawned {
+    let mut c = iso.command("omm-controller");
+    c.args(["--robot", &iso.robot, "--mode", mode, "--out"])
+        .arg(out)
+        // No real-time priority or pinning: the test shares two cores.
+        .args(["--priority", "0", "--cpu", "none"])
+        .args(extra);
+    Spawned::start("omm-controller", c, log.to_path_buf())
+}
+
+fn u(v: &Value, key: &str) -> u64 {
+    v[key]
+        .as_u64()
+        .unwrap_or_else(|| panic!("'{key}' missing or not an integer in {v}"))
+}
+
+/// SIGTERM, then the exit status must be success.
+fn stop(p: &mut Spawned) {
+    p.signal(libc::SIGTERM);
+    let st = p.wait(SOON);
+    assert!(
+        st.success(),
+        "{} exited with {st} after SIGTERM; output:\n{}",
+        p.name,
+        p.output()
+    );
+}
+
+fn plant_summary(out: &Path) -> Value {
+    read_json(&out.join("plant").join("summary.json"))
+}
+
+/// Both processes end by themselves and succeed.
+fn both_finish(bridge: &mut Spawned, ctl: &mut Spawned) {
+    let t0 = Instant::now();
+    let st = bridge.wait(Duration::from_secs(120));
+    assert!(st.success(), "{}: {st}\n{}", bridge.name, bridge.output());
+    let st = ctl.wait(Duration::from_secs(120).saturating_sub(t0.elapsed()));
+    assert!(st.success(), "controller: {st}\n{}", ctl.output());
+}
+
+/// Lockstep: the C bridge answers every state it publishes with exactly the
+/// command for it; the controller sees no gap and no fault.
+#[test]
+fn c_bridge_serves_the_controller_in_lockstep() {
+    c_bridge_examples();
+    let iso = Isolation::new("cls");
+    let dir = temp_dir(&format!("cbridge-ls-{}", iso.robot));
+    let (out_c, out_b) = (dir.join("ctl"), dir.join("bridge"));
+    let mut c = controller(
+        &iso,
+        "lockstep",
+        &out_c,
+        &dir.join("controller.log"),
+        &["--duration", "3"],
+    );
+    let mut b = c_bridge(
+        &iso,
+        "lockstep",
+        &out_b,
+        &dir.join("bridge.log"),
+        &["--duration", "3"],
+    );
+    both_finish(&mut b, &mut c);
+
+    // 3 s at 1 kHz: states 1..=3001 (t = 0 ..= 3 s), every one answered by
+    // its own command (the last one is answered, not stepped).
+    let p = plant_summary(&out_b);
+    assert_eq!(p["mode"], "lockstep", "{p}");
+    assert_eq!(u(&p, "states_published"), 3001, "{p}");
+    assert_eq!(u(&p, "states_answered"), 3001, "{p}");
+    assert_eq!(u(&p, "cycles"), 3001, "{p}");
+    for zero in [
+        "lockstep_timeouts",
+        "unmatched_commands",
+        "discarded_commands",
+        "non_finite_commands",
+        "stale_commands",
+        "send_errors",
+    ] {
+        assert_eq!(u(&p, zero), 0, "{zero}: {p}");
+    }
+    assert_eq!(p["sim_time_s"].as_f64(), Some(3.0), "{p}");
+    assert!(
+        b.output().contains("3001 of 3001 states answered"),
+        "the bridge reports its counters at exit:\n{}",
+        b.output()
+    );
+    let cs = read_json(&out_c.join("controller").join("summary.json"));
+    assert_eq!(u(&cs, "cycles"), 3001, "{cs}");
+    assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
+    assert_eq!(u(&cs, "faults"), 0, "{cs}");
+    assert!(u(&cs, "run_cycles") > 2900, "{cs}");
+}
+
+/// Realtime: the controller runs against the C bridge; a second C bridge for
+/// the robot is refused; the bridge stops ⇒ the controller holds; it comes
+/// back ⇒ Run resumes; the controller is killed (kill -9) ⇒ the bridge's
+/// last command expires (valid_until_ns) ⇒ safe state, status bit 0, counted
+/// in its summary; a new controller takes over without manual cleanup.
+#[test]
+fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
+    c_bridge_examples();
+    let iso = Isolation::new("crt");
+    let dir = temp_dir(&format!("cbridge-rt-{}", iso.robot));
+    let mon = Monitor::new(&iso);
+
+    // 1. Bridge, then controller; a stretch of Run.
+    let out1 = dir.join("bridge1");
+    let mut b1 = c_bridge(&iso, "realtime", &out1, &dir.join("bridge1.log"), &[]);
+    mon.until_state("from the C bridge", |s| {
+        assert_ne!(s.status & STATUS_SIMULATED, 0, "status bit 3: {s:?}");
+        Some(())
+    });
+    let mut c1 = controller(&iso, "realtime", &dir.join("ctl1"), &dir.join("c1.log"), &[]);
+    let mut runs = 0;
+    mon.until_command("(1000 Run commands)", |c| {
+        runs += u64::from(c.mode == MODE_RUN);
+        (runs >= 1000).then_some(())
+    });
+    mon.until_state("with the safe-state bit clear (a Run command applied)", |s| {
+        (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
+    });
+
+    // 2. A second C bridge for the same robot is refused (exit 3).
+    let mut dup = c_bridge(&iso, "realtime", &dir.join("dup"), &dir.join("dup.log"), &[]);
+    let st = dup.wait(SOON);
+    assert_eq!(
+        st.code(),
+        Some(3),
+        "a second bridge must be refused (exit 3); output:\n{}",
+        dup.output()
+    );
+    assert!(
+        dup.output().contains("another plant or bridge owns robot")
+            && dup.output().contains("OMM_BRIDGE_ERR_ROBOT_TAKEN"),
+        "{}",
+        dup.output()
+    );
+
+    // 3. The bridge stops (SIGTERM: exit 0, summary written) ⇒ the
+    // controller holds, and keeps holding while no state arrives.
+    stop(&mut b1);
+    let p1 = plant_summary(&out1);
+    assert_eq!(p1["mode"], "realtime", "{p1}");
+    assert!(u(&p1, "states_answered") > 0, "{p1}");
+    assert_eq!(u(&p1, "unmatched_commands"), 0, "{p1}");
+    assert_eq!(u(&p1, "send_errors"), 0, "{p1}");
+    mon.until_command("Hold after the bridge stopped", |c| {
+        (c.mode == MODE_HOLD).then_some(())
+    });
+    let mut holds = 0;
+    mon.until_command("(100 commands while the bridge is down)", |c| {
+        assert_eq!(c.mode, MODE_HOLD, "must hold while no state arrives: {c:?}");
+        holds += 1;
+        (holds >= 100).then_some(())
+    });
+
+    // 4. The bridge comes back (seq from 1 again) ⇒ Run resumes.
+    let out2 = dir.join("bridge2");
+    let mut b2 = c_bridge(&iso, "realtime", &out2, &dir.join("bridge2.log"), &[]);
+    let mut runs = 0;
+    mon.until_command("Run again after the bridge returned (1000)", |c| {
+        runs += u64::from(c.mode == MODE_RUN);
+        (runs >= 1000).then_some(())
+    });
+
+    // 5. kill -9 of the controller ⇒ safe state after valid_until_ns.
+    c1.kill9();
+    mon.until_state("in the safe state after the controller was killed", |s| {
+        (s.status & STATUS_SAFE_STATE != 0 && s.applied_command_seq == 0).then_some(())
+    });
+
+    // 6. A new controller starts (dead-node cleanup, no manual step) and
+    // drives the bridge.
+    let out_c2 = dir.join("ctl2");
+    let mut c2 = controller(&iso, "realtime", &out_c2, &dir.join("c2.log"), &[]);
+    let mut runs = 0;
+    mon.until_command("Run from the new controller (1000)", |c| {
+        runs += u64::from(c.mode == MODE_RUN);
+        (runs >= 1000).then_some(())
+    });
+    mon.until_state("applying the new controller's Run commands", |s| {
+        (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
+    });
+    stop(&mut c2);
+    let cs = read_json(&out_c2.join("controller").join("summary.json"));
+    assert!(u(&cs, "run_cycles") > 0, "controller 2 never ran: {cs}");
+
+    stop(&mut b2);
+    let p2 = plant_summary(&out2);
+    assert!(
+        u(&p2, "stale_commands") > 0,
+        "bridge 2 must count the killed controller's command expiring: {p2}"
+    );
+    assert!(
+        u(&p2, "hold_commands") > 0,
+        "bridge 2 started while the controller held: {p2}"
+    );
+    assert_eq!(u(&p2, "unmatched_commands"), 0, "{p2}");
+    assert!(
+        b2.output().contains("stale"),
+        "the bridge reports the stale commands at exit:\n{}",
+        b2.output()
+    );
+}
+
+/// The C++ example (port API, RAII wrapper) compiles with the system C++
+/// compiler and runs a short lockstep exchange: every state answered.
+#[test]
+fn cpp_bridge_runs_a_lockstep_exchange() {
+    let (_, cpp) = c_bridge_examples();
+    let iso = Isolation::new("cpp");
+    let dir = temp_dir(&format!("cppbridge-{}", iso.robot));
+    let (out_c, out_b) = (dir.join("ctl"), dir.join("bridge"));
+    let mut c = controller(
+        &iso,
+        "lockstep",
+        &out_c,
+        &dir.join("controller.log"),
+        &["--duration", "1"],
+    );
+    let mut p = Process::new(cpp);
+    p.args(["--robot", &iso.robot, "--mode", "lockstep", "--duration", "1", "--out"])
+        .arg(&out_b)
+        .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+    let mut b = Spawned::start("omm-cpp-bridge", p, dir.join("bridge.log"));
+    both_finish(&mut b, &mut c);
+
+    let s = plant_summary(&out_b);
+    assert_eq!(s["api"], "port", "{s}");
+    assert_eq!(u(&s, "states_published"), 1001, "{s}");
+    assert_eq!(u(&s, "states_answered"), 1001, "{s}");
+    assert_eq!(u(&s, "wait_timeouts"), 0, "{s}");
+    assert_eq!(u(&s, "unmatched_commands"), 0, "{s}");
+    assert_eq!(u(&s, "send_errors"), 0, "{s}");
+    let cs = read_json(&out_c.join("controller").join("summary.json"));
+    assert_eq!(u(&cs, "cycles"), 1001, "{cs}");
+    assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
+    assert_eq!(u(&cs, "faults"), 0, "{cs}");
+}
+
+/// The C bridge refuses bad arguments with the field and the range (exit 2),
+/// and paced mode says clearly that this runtime does not have it yet.
+#[test]
+fn c_bridge_names_bad_arguments() {
+    let (c, _) = c_bridge_examples();
+    let run = |args: &[&str]| {
+        let o = Process::new(&c)
+            .args(args)
+            .env(omm_shared::ipc::PREFIX_ENV, Isolation::new("cargs").prefix)
+            .output()
+            .expect("omm-c-bridge");
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (code, err) = run(&["--mode", "fast"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--mode must be one of lockstep, paced, realtime"), "{err}");
+    let (code, err) = run(&["--robot", "bad name"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("robot"), "{err}");
+    let (code, err) = run(&["--robot", "x", "--mode", "paced", "--duration", "0.1"]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(
+        err.contains("OMM_BRIDGE_ERR_UNSUPPORTED") && err.contains("paced mode is not in this build"),
+        "{err}"
+    );
+}
