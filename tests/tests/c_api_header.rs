@@ -394,14 +394,17 @@ fn header_declares_exactly_the_exported_functions_and_constants() {
     let declared: BTreeSet<String> = text
         .lines()
         .filter(|l| !l.trim_start().starts_with(['*', '/']))
-        .filter_map(|l| {
-            let i = l.find("omm_bridge_")?;
-            let rest = &l[i..];
-            let name: String = rest
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
-            rest[name.len()..].starts_with('(').then_some(name)
+        .flat_map(|l| {
+            l.match_indices("omm_bridge_")
+                .filter_map(|(i, _)| {
+                    let rest = &l[i..];
+                    let name: String = rest
+                        .chars()
+                        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
+                        .collect();
+                    rest[name.len()..].starts_with('(').then_some(name)
+                })
+                .collect::<Vec<_>>()
         })
         .collect();
     let mut exported = BTreeSet::new();
