@@ -292,3 +292,89 @@ fn c_bridge_names_bad_arguments() {
         "{err}"
     );
 }
+
+/// The install story of docs/c-api.md: `plant/capi/install.sh PREFIX`, then
+/// a C bridge built with `pkg-config --cflags --libs omm_bridge` (shared)
+/// and the C++ one against the installed static library; both run.
+#[test]
+fn installed_library_builds_bridges_through_pkg_config() {
+    let lib = omm_tests::capi_lib_dir();
+    let root = omm_tests::repo_root();
+    let prefix = temp_dir("capi-install").join("usr");
+    let o = Process::new("bash")
+        .arg(root.join("plant").join("capi").join("install.sh"))
+        .arg(&prefix)
+        .env("LIBDIR", &lib)
+        .output()
+        .expect("bash");
+    assert!(o.status.success(), "install.sh: {}", String::from_utf8_lossy(&o.stderr));
+    for f in [
+        "lib/libomm_bridge.so",
+        "lib/libomm_bridge.a",
+        "include/omm/omm_bridge.h",
+        "include/omm/omm_bridge.hpp",
+        "include/omm/omm_abi.h",
+        "lib/pkgconfig/omm_bridge.pc",
+    ] {
+        assert!(prefix.join(f).is_file(), "{f} not installed");
+    }
+    let pc = |args: &[&str]| {
+        let o = Process::new("pkg-config")
+            .args(args)
+            .arg("omm_bridge")
+            .env("PKG_CONFIG_PATH", prefix.join("lib").join("pkgconfig"))
+            .output()
+            .expect("pkg-config (install pkg-config; .ci/run does)");
+        assert!(o.status.success(), "pkg-config {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout)
+            .split_whitespace()
+            .map(str::to_string)
+            .collect::<Vec<_>>()
+    };
+    let ex = root.join("examples").join("c-bridge");
+    let libdir = pc(&["--variable=libdir"]).join("");
+    let exe_c = prefix.join("my-c-bridge");
+    let o = Process::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+        .args(["-std=c11", "-O1"])
+        .arg(format!("-I{}", ex.display()))
+        .arg(ex.join("bridge.c"))
+        .arg(ex.join("model.c"))
+        .args(pc(&["--cflags", "--libs"]))
+        .arg(format!("-Wl,-rpath,{libdir}"))
+        .arg("-lm")
+        .arg("-o")
+        .arg(&exe_c)
+        .output()
+        .expect("cc");
+    assert!(o.status.success(), "cc: {}", String::from_utf8_lossy(&o.stderr));
+    let exe_cpp = prefix.join("my-cpp-bridge");
+    let model_o = prefix.join("model.o");
+    let o = Process::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
+        .args(["-std=c11", "-O1", "-c"])
+        .args(pc(&["--cflags"]))
+        .arg(ex.join("model.c"))
+        .arg("-o")
+        .arg(&model_o)
+        .output()
+        .expect("cc");
+    assert!(o.status.success(), "cc model.c: {}", String::from_utf8_lossy(&o.stderr));
+    let o = Process::new(std::env::var("CXX").unwrap_or_else(|_| "c++".into()))
+        .args(["-std=c++17", "-O1"])
+        .arg(format!("-I{}", ex.display()))
+        .args(pc(&["--cflags"]))
+        .arg(ex.join("cpp_bridge.cpp"))
+        .arg(&model_o)
+        .arg(format!("{libdir}/libomm_bridge.a"))
+        .args(["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl", "-lc", "-o"])
+        .arg(&exe_cpp)
+        .output()
+        .expect("c++");
+    assert!(o.status.success(), "c++: {}", String::from_utf8_lossy(&o.stderr));
+    // Both load and answer: a bad mode is named (exit 2).
+    for exe in [&exe_c, &exe_cpp] {
+        let o = Process::new(exe).args(["--mode", "fast"]).output().expect("bridge");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{}: {err}", exe.display());
+        assert!(err.contains("--mode must be one of lockstep, paced, realtime"), "{err}");
+    }
+}
