@@ -9,7 +9,8 @@
  *
  *   make -C examples/c-bridge        (after cargo build --release --workspace)
  *   examples/c-bridge/omm-c-bridge --robot R --mode lockstep|paced|realtime
- *       [--duration S] [--out DIR] [--priority P] [--cpu N] [--lockstep-timeout S]
+ *       [--duration S] [--out DIR] [--priority P] [--cpu N] [--deadline-us U]
+ *       [--lockstep-timeout S]
  *
  * Exit status: 0 done (SIGINT/SIGTERM or the duration), 2 bad arguments,
  * 3 another plant or bridge serves the robot, 1 any other failure.
@@ -52,7 +53,8 @@ static int usage(const char *msg, const char *arg) {
     fprintf(stderr, "omm-c-bridge: %s%s%s\n", msg, arg ? ": " : "", arg ? arg : "");
     fprintf(stderr,
             "usage: omm-c-bridge [--robot R] [--mode lockstep|paced|realtime] [--duration S]\n"
-            "                    [--out DIR] [--priority 0..99] [--cpu N] [--lockstep-timeout S]\n");
+            "                    [--out DIR] [--priority 0..99] [--cpu N] [--deadline-us U]\n"
+            "                    [--lockstep-timeout S]\n");
     return 2;
 }
 
@@ -97,6 +99,9 @@ int main(int argc, char **argv) {
             if (parse_num(v, 0, 4096, &x) || x != floor(x))
                 return usage("--cpu must be a CPU number 0..=4096", v);
             cfg.cpu = (int32_t)x;
+        } else if (strcmp(a, "--deadline-us") == 0) {
+            if (parse_num(v, 1, 1e5, &x)) return usage("--deadline-us must be in [1, 100000) us, inside the period", v);
+            cfg.deadline_ns = (uint64_t)llround(x * 1e3);
         } else if (strcmp(a, "--lockstep-timeout") == 0) {
             if (parse_num(v, 1e-6, 3600, &x)) return usage("--lockstep-timeout must be in [1e-6, 3600] s", v);
             cfg.lockstep_timeout_ns = (uint64_t)llround(x * 1e9);
@@ -137,10 +142,11 @@ int main(int argc, char **argv) {
     }
     const omm_bridge_stats *s = &rep.stats;
     fprintf(stderr,
-            "omm-c-bridge: %llu cycles, %llu overruns, %llu safe-state cycles (%llu stale, %llu hold), "
+            "omm-c-bridge: %llu cycles, %llu overruns, %llu late answers, %llu safe-state cycles (%llu stale, %llu hold), "
             "%llu commands (%llu unmatched), %llu of %llu states answered, %llu lockstep timeouts; "
             "%.3f s device time in %.3f s\n",
             (unsigned long long)s->cycles, (unsigned long long)s->overruns,
+            (unsigned long long)s->late_answers,
             (unsigned long long)s->safe_state_cycles, (unsigned long long)s->stale_commands,
             (unsigned long long)s->hold_commands, (unsigned long long)s->commands_received,
             (unsigned long long)s->unmatched_commands, (unsigned long long)s->states_answered,
@@ -151,5 +157,8 @@ int main(int argc, char **argv) {
             "omm-c-bridge: round_trip [us] p50 %.1f p90 %.1f p99 %.1f p99.9 %.1f max %.1f (n = %llu)\n",
             l->p50 * 1e-3, l->p90 * 1e-3, l->p99 * 1e-3, l->p999 * 1e-3, l->max * 1e-3,
             (unsigned long long)l->count);
+    const omm_bridge_latency *a = &rep.sense_to_actuate;
+    fprintf(stderr, "omm-c-bridge: sense_to_actuate [us] p50 %.1f p99 %.1f max %.1f (n = %llu)\n",
+            a->p50 * 1e-3, a->p99 * 1e-3, a->max * 1e-3, (unsigned long long)a->count);
     return 0;
 }

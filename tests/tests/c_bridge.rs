@@ -231,6 +231,49 @@ fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
     );
 }
 
+/// Paced, both ways of owning the cycle: the C bridge (the runtime's paced
+/// loop) and the C++ bridge (its own cycle on the port) each drive a paced
+/// controller: states answered by their own commands, applied in Run, no
+/// command for a state never published, no controller fault.
+#[test]
+fn c_and_cpp_bridges_drive_a_paced_controller() {
+    let (c_exe, cpp_exe) = c_bridge_examples();
+    for (tag, exe) in [("cpaced", c_exe), ("cpppaced", cpp_exe)] {
+        let iso = Isolation::new(tag);
+        let dir = temp_dir(&format!("paced-{}", iso.robot));
+        let mon = Monitor::new(&iso);
+        let out_b = dir.join("bridge");
+        let mut p = Process::new(&exe);
+        p.args(["--robot", &iso.robot, "--mode", "paced", "--out"])
+            .arg(&out_b)
+            .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+        let mut b = Spawned::start(tag, p, dir.join("bridge.log"));
+        let out_c = dir.join("ctl");
+        let mut c = controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]);
+        let mut runs = 0;
+        mon.until_command("(1000 Run commands)", |c| {
+            runs += u64::from(c.mode == MODE_RUN);
+            (runs >= 1000).then_some(())
+        });
+        mon.until_state("applying a Run command", |s| {
+            (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
+        });
+        stop(&mut c);
+        stop(&mut b);
+        let s = plant_summary(&out_b);
+        assert_eq!(s["mode"], "paced", "{tag}: {s}");
+        assert!(u(&s, "states_answered") > 1000, "{tag}: {s}");
+        assert_eq!(u(&s, "unmatched_commands"), 0, "{tag}: {s}");
+        assert_eq!(u(&s, "send_errors"), 0, "{tag}: {s}");
+        assert!(
+            s["latency_ns"]["sense_to_actuate"]["count"].as_u64() > Some(0),
+            "{tag}: {s}"
+        );
+        let cs = read_json(&out_c.join("controller").join("summary.json"));
+        assert!(u(&cs, "run_cycles") > 1000, "{tag}: {cs}");
+    }
+}
+
 /// The C++ example (port API, RAII wrapper) compiles with the system C++
 /// compiler and runs a short lockstep exchange: every state answered.
 #[test]
@@ -267,7 +310,7 @@ fn cpp_bridge_runs_a_lockstep_exchange() {
 }
 
 /// The C bridge refuses bad arguments with the field and the range (exit 2),
-/// and paced mode says clearly that this runtime does not have it yet.
+/// also those only the library checks (the robot name, the paced deadline).
 #[test]
 fn c_bridge_names_bad_arguments() {
     let (c, _) = c_bridge_examples();
@@ -285,10 +328,10 @@ fn c_bridge_names_bad_arguments() {
     let (code, err) = run(&["--robot", "bad name"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("robot"), "{err}");
-    let (code, err) = run(&["--robot", "x", "--mode", "paced", "--duration", "0.1"]);
-    assert_eq!(code, Some(1), "{err}");
+    let (code, err) = run(&["--robot", "x", "--mode", "paced", "--deadline-us", "1500"]);
+    assert_eq!(code, Some(2), "{err}");
     assert!(
-        err.contains("OMM_BRIDGE_ERR_UNSUPPORTED") && err.contains("paced mode is not in this build"),
+        err.contains("OMM_BRIDGE_ERR_CONFIG") && err.contains("deadline_ns = 1500000"),
         "{err}"
     );
 }

@@ -56,8 +56,6 @@ extern "C" {
 #define OMM_BRIDGE_ERR_INVALID_ARGUMENT (-1)
 /** A configuration field out of range (the message names it and the range). */
 #define OMM_BRIDGE_ERR_CONFIG (-2)
-/** A feature this build of the runtime does not have. */
-#define OMM_BRIDGE_ERR_UNSUPPORTED (-3)
 /** Another plant or bridge already serves this robot. */
 #define OMM_BRIDGE_ERR_ROBOT_TAKEN (-4)
 /** iceoryx2 set-up or a send failed. */
@@ -109,8 +107,9 @@ typedef struct omm_bridge_config {
     const char *robot;
     /** Period [ns] (default 1000000); 10000..=100000000. */
     uint64_t period_ns;
-    /** Paced: wait for the command of state k up to this long after
-     *  publishing it [ns]; 0 (default) = the runtime's default; < period_ns. */
+    /** Paced: the latest instant after the start of a period at which the
+     *  command for that period's state is still applied [ns]; 0 (default) =
+     *  the runtime's default (500000); 1000..period_ns. */
     uint64_t deadline_ns;
     /** Run length [ns]: wall time (realtime, paced), simulated time
      *  (lockstep); 0 (default) = until stopped. */
@@ -187,6 +186,11 @@ typedef struct omm_bridge_stats {
     uint64_t cycles;
     /** Missed periods, skipped (never caught up). */
     uint64_t overruns;
+    /** Paced (runtime and port): periods whose answer missed the deadline
+     *  while a controller was connected. */
+    uint64_t late_answers;
+    /** Paced: periods without an answer because no controller was connected. */
+    uint64_t unanswered_periods;
     /** Periods in the safe state (any reason). */
     uint64_t safe_state_cycles;
     /** Periods in which the command in force was past valid_until_ns. */
@@ -223,6 +227,9 @@ typedef struct omm_bridge_report {
     uint32_t mode;
     omm_bridge_stats stats;
     omm_bridge_latency round_trip;
+    /** Sense to actuate [ns]: stamp_ns of the state a command answers -> that
+     *  command first handed to the device (write, or the port's act). */
+    omm_bridge_latency sense_to_actuate;
     /** Device time at the end [s] (sim_time_ns of the last state). */
     double sim_time_s;
     /** Wall time [s]. */
@@ -265,8 +272,12 @@ int omm_bridge_config_init(omm_bridge_config *cfg);
  * Safety semantics, as omm-plant: no command, Hold, a non-finite value or
  * (realtime, paced) now > valid_until_ns => the safe state and status bit 0.
  *
- * Returns OMM_BRIDGE_OK or an OMM_BRIDGE_ERR_* code. OMM_BRIDGE_MODE_PACED
- * returns OMM_BRIDGE_ERR_UNSUPPORTED while the runtime does not have it.
+ * Paced: each period publish state k at the period's start, wait for its
+ * command until deadline_ns into the period, apply it in that period (late:
+ * the last command while valid, else the safe state; counted in
+ * late_answers, or unanswered_periods while no controller is connected).
+ *
+ * Returns OMM_BRIDGE_OK or an OMM_BRIDGE_ERR_* code.
  */
 int omm_bridge_run(const omm_bridge_config *cfg, const omm_bridge_backend *backend,
                    const int *stop_flag, omm_bridge_report *report);

@@ -47,8 +47,6 @@ pub const OMM_BRIDGE_TIMEOUT: c_int = 1;
 pub const OMM_BRIDGE_ERR_INVALID_ARGUMENT: c_int = -1;
 /// A configuration field out of range (the message names it and the range).
 pub const OMM_BRIDGE_ERR_CONFIG: c_int = -2;
-/// A feature this build of the runtime does not have.
-pub const OMM_BRIDGE_ERR_UNSUPPORTED: c_int = -3;
 /// Another plant or bridge already serves this robot.
 pub const OMM_BRIDGE_ERR_ROBOT_TAKEN: c_int = -4;
 /// iceoryx2 set-up or a send failed (the message names the service).
@@ -178,7 +176,6 @@ pub extern "C" fn omm_bridge_status_name(code: c_int) -> *const c_char {
         OMM_BRIDGE_TIMEOUT => c"OMM_BRIDGE_TIMEOUT",
         OMM_BRIDGE_ERR_INVALID_ARGUMENT => c"OMM_BRIDGE_ERR_INVALID_ARGUMENT",
         OMM_BRIDGE_ERR_CONFIG => c"OMM_BRIDGE_ERR_CONFIG",
-        OMM_BRIDGE_ERR_UNSUPPORTED => c"OMM_BRIDGE_ERR_UNSUPPORTED",
         OMM_BRIDGE_ERR_ROBOT_TAKEN => c"OMM_BRIDGE_ERR_ROBOT_TAKEN",
         OMM_BRIDGE_ERR_IPC => c"OMM_BRIDGE_ERR_IPC",
         OMM_BRIDGE_ERR_IO => c"OMM_BRIDGE_ERR_IO",
@@ -217,7 +214,6 @@ mod tests {
             OMM_BRIDGE_TIMEOUT,
             OMM_BRIDGE_ERR_INVALID_ARGUMENT,
             OMM_BRIDGE_ERR_CONFIG,
-            OMM_BRIDGE_ERR_UNSUPPORTED,
             OMM_BRIDGE_ERR_ROBOT_TAKEN,
             OMM_BRIDGE_ERR_IPC,
             OMM_BRIDGE_ERR_IO,

@@ -22,7 +22,7 @@ use crate::runtime::{
     check_config, check_report_ptr, Config, Latency, Report, Stats, OMM_BRIDGE_MODE_LOCKSTEP,
 };
 use crate::{guard, Error, OMM_BRIDGE_ERR_IO, OMM_BRIDGE_ERR_ROBOT_TAKEN, OMM_BRIDGE_OK};
-use omm_plant::bridge::{judge, BridgeStats, Link, Mode, StampRing, Verdict};
+use omm_plant::bridge::{judge, BridgeStats, Link, StampRing, Verdict};
 use omm_plant::Actuation;
 use omm_shared::abi::{command_service, qos, state_service, Command, PlantState, STATUS_SAFE_STATE};
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, Receiver, Sender};
@@ -71,8 +71,13 @@ pub struct Port {
     safe: bool,
     last_cmd: Option<Command>,
     ring: StampRing,
+    /// Publish stamps by `seq & (RING - 1)`, for the sense-to-actuate delay.
+    stamps: Box<[(u64, u64)]>,
+    paced: bool,
+    last_handed_seq: u64,
     stats: BridgeStats,
     round_trip: LatencyHistogram,
+    sense_to_actuate: LatencyHistogram,
     t0: u64,
     // Declared last: dropped after the ports.
     state_ch: Channel<PlantState>,
@@ -96,7 +101,7 @@ impl Port {
     pub fn open(cfg: &Config) -> Result<Self, Error> {
         // SAFETY: the strings of a Config are NULL or NUL-terminated (the
         // caller's contract, stated on omm_bridge_port_open).
-        let checked = unsafe { check_config(cfg, true) }?;
+        let checked = unsafe { check_config(cfg) }?;
         let robot = checked.bridge.robot.clone();
         ipc::init_logging();
         let icfg = ipc::config()?;
@@ -142,8 +147,12 @@ impl Port {
             safe: true,
             last_cmd: None,
             ring: StampRing::new(RING),
+            stamps: vec![(0, 0); RING].into_boxed_slice(),
+            paced: cfg.mode == crate::runtime::OMM_BRIDGE_MODE_PACED,
+            last_handed_seq: 0,
             stats: BridgeStats::default(),
             round_trip: LatencyHistogram::new(),
+            sense_to_actuate: LatencyHistogram::new(),
             t0: monotonic_ns(),
             state_ch,
             cmd_ch,
@@ -164,6 +173,7 @@ impl Port {
         state.stamp_ns = monotonic_ns();
         self.last_sim_time_ns = state.sim_time_ns;
         self.ring.published(state.seq, state.stamp_ns);
+        self.stamps[(state.seq as usize) & (RING - 1)] = (state.seq, state.stamp_ns);
         self.stats.states_published += 1;
         if self.state_tx.send(state).is_err() {
             self.stats.send_errors += 1;
@@ -214,6 +224,13 @@ impl Port {
             Some(c) => Some(c),
             None => {
                 self.stats.lockstep_timeouts += 1;
+                if self.paced {
+                    if self.controller_present() {
+                        self.stats.late_answers += 1;
+                    } else {
+                        self.stats.unanswered_periods += 1;
+                    }
+                }
                 // Late: the newest command stays in force while valid
                 // (lockstep: the step gets the safe state).
                 if self.check_expiry {
@@ -229,6 +246,13 @@ impl Port {
                 let c = in_force.expect("Apply implies a command");
                 self.applied = c.seq;
                 self.safe = false;
+                if c.seq != self.last_handed_seq {
+                    self.last_handed_seq = c.seq;
+                    let (seq, stamp) = self.stamps[(c.state_seq as usize) & (RING - 1)];
+                    if seq == c.state_seq && seq != 0 {
+                        self.sense_to_actuate.record(now.saturating_sub(stamp));
+                    }
+                }
                 Actuation::from_command(&c)
             }
             v => {
@@ -265,6 +289,7 @@ impl Port {
             mode: self.mode,
             stats: Stats::from(&self.stats),
             round_trip: Latency::from(self.round_trip.percentiles()),
+            sense_to_actuate: Latency::from(self.sense_to_actuate.percentiles()),
             sim_time_s: self.last_sim_time_ns as f64 * 1e-9,
             wall_s: monotonic_ns().saturating_sub(self.t0) as f64 * 1e-9,
         }
@@ -280,11 +305,7 @@ impl Port {
         std::fs::create_dir_all(&dir).map_err(|e| io(&dir, e))?;
         let r = self.report();
         let s = &self.stats;
-        let mode = match self.mode {
-            crate::runtime::OMM_BRIDGE_MODE_REALTIME => Mode::Realtime.name(),
-            OMM_BRIDGE_MODE_LOCKSTEP => Mode::Lockstep.name(),
-            _ => "paced",
-        };
+        let mode = crate::runtime::mode_of(self.mode)?.name();
         let summary = serde_json::json!({
             "api": "port",
             "mode": mode,
@@ -292,6 +313,8 @@ impl Port {
             "period_ns": self.period_ns,
             "cycles": s.cycles,
             "overruns": s.overruns,
+            "late_answers": s.late_answers,
+            "unanswered_periods": s.unanswered_periods,
             "safe_state_cycles": s.safe_state_cycles,
             "stale_commands": s.stale_commands,
             "hold_commands": s.hold_commands,
@@ -303,7 +326,10 @@ impl Port {
             "wait_timeouts": s.lockstep_timeouts,
             "states_published": s.states_published,
             "send_errors": s.send_errors,
-            "latency_ns": { "round_trip": self.round_trip.percentiles() },
+            "latency_ns": {
+                "round_trip": self.round_trip.percentiles(),
+                "sense_to_actuate": self.sense_to_actuate.percentiles(),
+            },
             "sim_time_s": r.sim_time_s,
             "wall_s": r.wall_s,
         });

@@ -37,8 +37,9 @@ pub struct Config {
     pub robot: *const c_char,
     /// Period [ns] (default 1_000_000); 10_000..=100_000_000.
     pub period_ns: u64,
-    /// Paced: how long after publishing state k the runtime waits for its
-    /// command [ns]; 0 = the runtime's default. Ignored in the other modes.
+    /// Paced: the latest instant after the start of a period at which the
+    /// command for that period's state is still applied [ns]; 0 = the
+    /// runtime's default (500_000); 1_000..`period_ns`. Ignored in the other modes.
     pub deadline_ns: u64,
     /// Run length [ns]: wall time (realtime, paced), simulated time
     /// (lockstep); 0 (default) = until the stop flag or a signal.
@@ -153,6 +154,10 @@ pub struct Stats {
     pub cycles: u64,
     /// Missed periods, skipped (never caught up).
     pub overruns: u64,
+    /// Paced: periods whose answer missed the deadline (a controller was connected).
+    pub late_answers: u64,
+    /// Paced: periods without an answer because no controller was connected.
+    pub unanswered_periods: u64,
     /// Periods in the safe state (any reason).
     pub safe_state_cycles: u64,
     /// Periods in which the command in force was past `valid_until_ns`.
@@ -184,6 +189,8 @@ impl From<&BridgeStats> for Stats {
         Self {
             cycles: s.cycles,
             overruns: s.overruns,
+            late_answers: s.late_answers,
+            unanswered_periods: s.unanswered_periods,
             safe_state_cycles: s.safe_state_cycles,
             stale_commands: s.stale_commands,
             hold_commands: s.hold_commands,
@@ -213,6 +220,9 @@ pub struct Report {
     pub stats: Stats,
     /// Round trip: state published → its first command received [ns].
     pub round_trip: Latency,
+    /// Sense to actuate: `stamp_ns` of the state a command answers → that
+    /// command first handed to `write` [ns].
+    pub sense_to_actuate: Latency,
     /// Backend time at the end [s] (`sim_time_ns` of the last state).
     pub sim_time_s: f64,
     /// Wall time of the loop [s].
@@ -243,11 +253,7 @@ pub fn mode_of(mode: u32) -> Result<Mode, Error> {
     match mode {
         OMM_BRIDGE_MODE_REALTIME => Ok(Mode::Realtime),
         OMM_BRIDGE_MODE_LOCKSTEP => Ok(Mode::Lockstep),
-        OMM_BRIDGE_MODE_PACED => Err(Error::new(
-            crate::OMM_BRIDGE_ERR_UNSUPPORTED,
-            "mode = OMM_BRIDGE_MODE_PACED (1): paced mode is not in this build of the bridge \
-             runtime yet; use OMM_BRIDGE_MODE_REALTIME (0) or OMM_BRIDGE_MODE_LOCKSTEP (2)",
-        )),
+        OMM_BRIDGE_MODE_PACED => Ok(Mode::Paced),
         m => Err(Error::config(format!(
             "mode = {m} is not one of OMM_BRIDGE_MODE_REALTIME (0), OMM_BRIDGE_MODE_PACED (1), \
              OMM_BRIDGE_MODE_LOCKSTEP (2)"
@@ -260,6 +266,7 @@ pub fn mode_code(mode: Mode) -> u32 {
     match mode {
         Mode::Realtime => OMM_BRIDGE_MODE_REALTIME,
         Mode::Lockstep => OMM_BRIDGE_MODE_LOCKSTEP,
+        Mode::Paced => OMM_BRIDGE_MODE_PACED,
     }
 }
 
@@ -277,12 +284,10 @@ pub struct Checked {
 }
 
 /// Checks every field of `c`; the error names the field and its range.
-/// `for_port`: the port API, which owns no loop, accepts paced mode (the
-/// runtime's mode is then only used for validation).
 ///
 /// # Safety
 /// `c.robot` and `c.out_dir` are NULL or NUL-terminated strings.
-pub unsafe fn check_config(c: &Config, for_port: bool) -> Result<Checked, Error> {
+pub unsafe fn check_config(c: &Config) -> Result<Checked, Error> {
     if c.struct_size as usize != size_of::<Config>() {
         return Err(Error::invalid(format!(
             "omm_bridge_config.struct_size = {} but this library's omm_bridge_config is {} \
@@ -292,10 +297,7 @@ pub unsafe fn check_config(c: &Config, for_port: bool) -> Result<Checked, Error>
             size_of::<Config>()
         )));
     }
-    let mode = match c.mode {
-        OMM_BRIDGE_MODE_PACED if for_port => Mode::Realtime,
-        m => mode_of(m)?,
-    };
+    let mode = mode_of(c.mode)?;
     // SAFETY: the caller's contract.
     let robot =
         unsafe { c_str(c.robot, "robot") }?.unwrap_or(omm_shared::abi::DEFAULT_ROBOT);
@@ -303,13 +305,18 @@ pub unsafe fn check_config(c: &Config, for_port: bool) -> Result<Checked, Error>
     b.period_ns = c.period_ns;
     b.duration_ns = (c.duration_ns > 0).then_some(c.duration_ns);
     b.lockstep_timeout_ns = c.lockstep_timeout_ns;
-    b.validate()?;
+    if c.deadline_ns > 0 {
+        b.deadline_ns = c.deadline_ns;
+    }
     if c.deadline_ns >= c.period_ns {
         return Err(Error::config(format!(
-            "deadline_ns = {} must be below period_ns = {} (0 = default)",
-            c.deadline_ns, c.period_ns
+            "deadline_ns = {} must be in 1000..{} (inside the period; 0 = default {})",
+            c.deadline_ns,
+            c.period_ns,
+            omm_plant::bridge::DEFAULT_DEADLINE_NS
         )));
     }
+    b.validate()?;
     if !(0..=99).contains(&c.priority) {
         return Err(Error::config(format!(
             "priority = {} must be in 0..=99 (0 = SCHED_OTHER)",
@@ -413,6 +420,7 @@ fn fill_report(out: *mut Report, r: &BridgeReport) -> Result<(), Error> {
         mode: mode_code(r.mode),
         stats: Stats::from(&r.stats),
         round_trip: r.round_trip.percentiles().into(),
+        sense_to_actuate: r.sense_to_actuate.percentiles().into(),
         sim_time_s: r.sim_time_s,
         wall_s: r.wall_s,
     };
@@ -498,7 +506,7 @@ pub unsafe extern "C" fn omm_bridge_run(
         }
         check_report_ptr(report)?;
         // SAFETY: non-NULL, the caller's contract.
-        let checked = unsafe { check_config(&*cfg, false) }?;
+        let checked = unsafe { check_config(&*cfg) }?;
         // SAFETY: non-NULL, the caller's contract.
         let backend = CBackend::new(unsafe { &*backend })?;
         if checked.handle_signals {
@@ -545,7 +553,7 @@ mod tests {
     fn defaults_pass_and_every_bad_field_is_named() {
         let d = default_config();
         // SAFETY: NULL strings.
-        let c = unsafe { check_config(&d, false) }.unwrap();
+        let c = unsafe { check_config(&d) }.unwrap();
         assert_eq!(c.bridge.robot, "robot0");
         assert_eq!(c.bridge.mode, Mode::Realtime);
         assert_eq!(c.bridge.duration_ns, None);
@@ -553,7 +561,7 @@ mod tests {
             let mut c = default_config();
             f(&mut c);
             // SAFETY: NULL or static strings.
-            let e = unsafe { check_config(&c, false) }.unwrap_err();
+            let e = unsafe { check_config(&c) }.unwrap_err();
             assert_eq!(e.code, code, "{}", e.message);
             assert!(e.message.contains(needle), "{} lacks {needle}", e.message);
         };
@@ -572,12 +580,27 @@ mod tests {
     }
 
     #[test]
-    fn paced_is_refused_with_a_clear_message_until_the_runtime_has_it() {
-        let e = mode_of(OMM_BRIDGE_MODE_PACED).unwrap_err();
-        assert_eq!(e.code, crate::OMM_BRIDGE_ERR_UNSUPPORTED);
-        assert!(e.message.contains("paced"), "{}", e.message);
-        assert_eq!(mode_of(OMM_BRIDGE_MODE_LOCKSTEP).unwrap(), Mode::Lockstep);
-        assert_eq!(mode_code(Mode::Realtime), OMM_BRIDGE_MODE_REALTIME);
+    fn modes_map_both_ways_and_paced_takes_the_deadline() {
+        for (code, mode) in [
+            (OMM_BRIDGE_MODE_REALTIME, Mode::Realtime),
+            (OMM_BRIDGE_MODE_PACED, Mode::Paced),
+            (OMM_BRIDGE_MODE_LOCKSTEP, Mode::Lockstep),
+        ] {
+            assert_eq!(mode_of(code).unwrap(), mode);
+            assert_eq!(mode_code(mode), code);
+        }
+        let mut c = default_config();
+        c.mode = OMM_BRIDGE_MODE_PACED;
+        // SAFETY: NULL strings.
+        let d = unsafe { check_config(&c) }.unwrap();
+        assert_eq!(d.bridge.deadline_ns, omm_plant::bridge::DEFAULT_DEADLINE_NS);
+        c.deadline_ns = 300_000;
+        // SAFETY: NULL strings.
+        assert_eq!(unsafe { check_config(&c) }.unwrap().bridge.deadline_ns, 300_000);
+        c.deadline_ns = 10;
+        // SAFETY: NULL strings.
+        let e = unsafe { check_config(&c) }.unwrap_err();
+        assert!(e.message.contains("deadline_ns = 10"), "{}", e.message);
     }
 
     #[test]
