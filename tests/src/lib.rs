@@ -280,7 +280,11 @@ impl Monitor {
     }
 
     /// Polls commands until `f` returns `Some` (or [`SOON`] passes).
-    pub fn until_command<T>(&self, what: &str, mut f: impl FnMut(&omm_shared::abi::Command) -> Option<T>) -> T {
+    pub fn until_command<T>(
+        &self,
+        what: &str,
+        mut f: impl FnMut(&omm_shared::abi::Command) -> Option<T>,
+    ) -> T {
         poll_until(SOON, || self.cmd.newest().and_then(|c| f(&c)))
             .unwrap_or_else(|| panic!("no command {what} within {SOON:?}"))
     }
@@ -335,7 +339,11 @@ pub fn capi_lib_dir() -> PathBuf {
         panic!("building libomm_bridge failed: {e}");
     }
     for lib in ["libomm_bridge.so", "libomm_bridge.a"] {
-        assert!(dir.join(lib).is_file(), "{} not found", dir.join(lib).display());
+        assert!(
+            dir.join(lib).is_file(),
+            "{} not found",
+            dir.join(lib).display()
+        );
     }
     dir
 }

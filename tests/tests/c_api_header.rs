@@ -250,7 +250,8 @@ fn run(cmd: &mut Process, what: &str) -> String {
 
 /// The header's field, struct, constant and function checks as C (or C++) source.
 fn program(cpp: bool) -> String {
-    let mut s = String::from("#include \"omm_bridge.h\"\n#include <stdio.h>\n#include <stddef.h>\n");
+    let mut s =
+        String::from("#include \"omm_bridge.h\"\n#include <stdio.h>\n#include <stddef.h>\n");
     let same = |a: &str, b: &str| {
         if cpp {
             format!("static_assert(std::is_same<{a}, {b}>::value, \"{a} is not {b}\");\n")
@@ -297,7 +298,10 @@ fn program(cpp: bool) -> String {
         }
     }
     for (name, _) in constants() {
-        let _ = writeln!(s, "    printf(\"const {name} %lld\\n\", (long long)({name}));");
+        let _ = writeln!(
+            s,
+            "    printf(\"const {name} %lld\\n\", (long long)({name}));"
+        );
     }
     s += "    omm_bridge_config c;\n    if (omm_bridge_config_init(&c) != OMM_BRIDGE_OK) return 1;\n";
     s += "    printf(\"defaults %u %u %llu %llu %d %d %u %u\\n\", c.struct_size, c.mode, \
@@ -317,7 +321,11 @@ fn expected() -> String {
         let mut end = 0;
         for (f, off, size, _) in &st.fields {
             let _ = writeln!(s, "field {}.{f} {off} {size}", st.c_name);
-            assert_eq!(*off, end, "{}.{f}: implicit padding before it in Rust", st.c_name);
+            assert_eq!(
+                *off, end,
+                "{}.{f}: implicit padding before it in Rust",
+                st.c_name
+            );
             end = off + size;
         }
         assert_eq!(end, st.size, "{}: implicit padding at the end", st.c_name);
@@ -344,7 +352,12 @@ fn expected() -> String {
 
 fn compile_and_run(dir: &Path, cpp: bool, lib: &Path) -> String {
     let (src, exe, cc, std) = if cpp {
-        ("check.cpp", "check_cpp", compiler("CXX", "c++"), "-std=c++17")
+        (
+            "check.cpp",
+            "check_cpp",
+            compiler("CXX", "c++"),
+            "-std=c++17",
+        )
     } else {
         ("check.c", "check_c", compiler("CC", "cc"), "-std=c11")
     };
@@ -374,7 +387,8 @@ fn header_matches_the_library_in_c_and_cpp() {
     for cpp in [false, true] {
         let got = compile_and_run(&dir, cpp, &lib);
         let lang = if cpp { "C++" } else { "C" };
-        let (w, g): (BTreeSet<&str>, BTreeSet<&str>) = (want.lines().collect(), got.lines().collect());
+        let (w, g): (BTreeSet<&str>, BTreeSet<&str>) =
+            (want.lines().collect(), got.lines().collect());
         assert!(
             w == g,
             "{lang}: omm_bridge.h and the Rust library differ.\nonly in Rust: {:#?}\nonly in the header: {:#?}",
@@ -430,8 +444,17 @@ fn header_declares_exactly_the_exported_functions_and_constants() {
         }
     }
     let tabled: BTreeSet<String> = functions().iter().map(|(n, _)| n.to_string()).collect();
-    assert_eq!(declared, exported, "functions declared in {} vs #[no_mangle] in {}", header.display(), src.display());
-    assert_eq!(tabled, exported, "this test's function table vs #[no_mangle]");
+    assert_eq!(
+        declared,
+        exported,
+        "functions declared in {} vs #[no_mangle] in {}",
+        header.display(),
+        src.display()
+    );
+    assert_eq!(
+        tabled, exported,
+        "this test's function table vs #[no_mangle]"
+    );
 
     // Macros: every OMM_BRIDGE_* the header defines is in the table.
     let mut cmd = Process::new(compiler("CC", "cc"));
@@ -448,7 +471,10 @@ fn header_declares_exactly_the_exported_functions_and_constants() {
         .map(str::to_string)
         .collect();
     let tabled: BTreeSet<String> = constants().iter().map(|(n, _)| n.to_string()).collect();
-    assert_eq!(macros, tabled, "OMM_BRIDGE_* macros of the header vs the Rust constants");
+    assert_eq!(
+        macros, tabled,
+        "OMM_BRIDGE_* macros of the header vs the Rust constants"
+    );
 }
 
 #[test]
@@ -479,5 +505,8 @@ fn cpp_wrapper_compiles_as_cpp17_without_warnings() {
         .arg("-lomm_bridge")
         .arg(format!("-Wl,-rpath,{}", lib.display()));
     run(&mut cmd, "c++ omm_bridge.hpp");
-    run(&mut Process::new(&exe), "the wrapper's detection of optional callbacks");
+    run(
+        &mut Process::new(&exe),
+        "the wrapper's detection of optional callbacks",
+    );
 }

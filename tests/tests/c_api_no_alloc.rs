@@ -36,12 +36,9 @@ fn peer(robot: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
         let node = ipc::create_node("omm-test-peer", &ipc::config().unwrap()).unwrap();
         let st = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
             .unwrap();
-        let cm = Channel::<Command>::open(
-            &node,
-            &command_service(&robot),
-            qos::COMMAND_MAX_PUBLISHERS,
-        )
-        .unwrap();
+        let cm =
+            Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
+                .unwrap();
         let rx = st.receiver().unwrap();
         let tx = cm.sender().unwrap();
         let mut seq = 0;
@@ -143,10 +140,20 @@ fn runtime_loop_allocates_nothing() {
         "the run ended before the armed stretch: {} writes",
         dev.writes
     );
-    assert!(answered > WARM_UP + ARMED, "the peer answered {answered} states");
+    assert!(
+        answered > WARM_UP + ARMED,
+        "the peer answered {answered} states"
+    );
     assert_eq!(rep.stats.lockstep_timeouts, 0, "{rep:?}");
-    assert_eq!(rep.stats.states_answered, rep.stats.states_published, "{rep:?}");
-    assert!(dev.nonzero_writes > ARMED, "the peer's commands were applied: {}", dev.nonzero_writes);
+    assert_eq!(
+        rep.stats.states_answered, rep.stats.states_published,
+        "{rep:?}"
+    );
+    assert!(
+        dev.nonzero_writes > ARMED,
+        "the peer's commands were applied: {}",
+        dev.nonzero_writes
+    );
     assert_eq!(
         counted.count, 0,
         "omm_bridge_run's loop allocated {} times ({} bytes) in {ARMED} cycles",
@@ -187,9 +194,20 @@ fn port_cycle_allocates_nothing() {
         // SAFETY: an open port and valid, writable structs.
         let rc = unsafe {
             omm_bridge_port_publish(port, &mut st);
-            omm_bridge_port_wait_command(port, st.seq, 1_000_000_000, &mut act, &mut verdict, &mut cmd)
+            omm_bridge_port_wait_command(
+                port,
+                st.seq,
+                1_000_000_000,
+                &mut act,
+                &mut verdict,
+                &mut cmd,
+            )
         };
-        if rc == OMM_BRIDGE_OK && cmd.state_seq == st.seq && verdict == 0 && act.arm_torque[0] == 0.5 {
+        if rc == OMM_BRIDGE_OK
+            && cmd.state_seq == st.seq
+            && verdict == 0
+            && act.arm_torque[0] == 0.5
+        {
             answered += 1;
         } else {
             assert_eq!(rc, OMM_BRIDGE_TIMEOUT, "wait_command returned {rc}");
@@ -201,7 +219,11 @@ fn port_cycle_allocates_nothing() {
     p.join().unwrap();
     // SAFETY: an open port, not used afterwards.
     unsafe { omm_bridge_port_close(port, std::ptr::null_mut()) };
-    assert_eq!(answered, WARM_UP + ARMED, "every state answered by its command");
+    assert_eq!(
+        answered,
+        WARM_UP + ARMED,
+        "every state answered by its command"
+    );
     assert_eq!(
         counted.count, 0,
         "publish + wait_command allocated {} times ({} bytes) in {ARMED} cycles",
@@ -211,7 +233,10 @@ fn port_cycle_allocates_nothing() {
 
 #[test]
 fn per_cycle_calls_of_the_c_api_allocate_nothing() {
-    assert!(alloc_count::counting_active(), "the counting allocator is not installed");
+    assert!(
+        alloc_count::counting_active(),
+        "the counting allocator is not installed"
+    );
     // One prefix for this process's nodes (the library reads OMM_IOX_PREFIX).
     let iso = Isolation::new("na");
     // Set before any other thread of this (single-test) binary starts.

@@ -138,18 +138,31 @@ fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
         assert_ne!(s.status & STATUS_SIMULATED, 0, "status bit 3: {s:?}");
         Some(())
     });
-    let mut c1 = controller(&iso, "realtime", &dir.join("ctl1"), &dir.join("c1.log"), &[]);
+    let mut c1 = controller(
+        &iso,
+        "realtime",
+        &dir.join("ctl1"),
+        &dir.join("c1.log"),
+        &[],
+    );
     let mut runs = 0;
     mon.until_command("(1000 Run commands)", |c| {
         runs += u64::from(c.mode == MODE_RUN);
         (runs >= 1000).then_some(())
     });
-    mon.until_state("with the safe-state bit clear (a Run command applied)", |s| {
-        (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
-    });
+    mon.until_state(
+        "with the safe-state bit clear (a Run command applied)",
+        |s| (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(()),
+    );
 
     // 2. A second C bridge for the same robot is refused (exit 3).
-    let mut dup = c_bridge(&iso, "realtime", &dir.join("dup"), &dir.join("dup.log"), &[]);
+    let mut dup = c_bridge(
+        &iso,
+        "realtime",
+        &dir.join("dup"),
+        &dir.join("dup.log"),
+        &[],
+    );
     let st = dup.wait(SOON);
     assert_eq!(
         st.code(),
@@ -290,9 +303,17 @@ fn cpp_bridge_runs_a_lockstep_exchange() {
         &["--duration", "1"],
     );
     let mut p = Process::new(cpp);
-    p.args(["--robot", &iso.robot, "--mode", "lockstep", "--duration", "1", "--out"])
-        .arg(&out_b)
-        .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+    p.args([
+        "--robot",
+        &iso.robot,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "1",
+        "--out",
+    ])
+    .arg(&out_b)
+    .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
     let mut b = Spawned::start("omm-cpp-bridge", p, dir.join("bridge.log"));
     both_finish(&mut b, &mut c);
 
@@ -320,11 +341,17 @@ fn c_bridge_names_bad_arguments() {
             .env(omm_shared::ipc::PREFIX_ENV, Isolation::new("cargs").prefix)
             .output()
             .expect("omm-c-bridge");
-        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+        (
+            o.status.code(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
     };
     let (code, err) = run(&["--mode", "fast"]);
     assert_eq!(code, Some(2), "{err}");
-    assert!(err.contains("--mode must be one of lockstep, paced, realtime"), "{err}");
+    assert!(
+        err.contains("--mode must be one of lockstep, paced, realtime"),
+        "{err}"
+    );
     let (code, err) = run(&["--robot", "bad name"]);
     assert_eq!(code, Some(2), "{err}");
     assert!(err.contains("robot"), "{err}");
@@ -350,7 +377,11 @@ fn installed_library_builds_bridges_through_pkg_config() {
         .env("LIBDIR", &lib)
         .output()
         .expect("bash");
-    assert!(o.status.success(), "install.sh: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "install.sh: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     for f in [
         "lib/libomm_bridge.so",
         "lib/libomm_bridge.a",
@@ -368,7 +399,11 @@ fn installed_library_builds_bridges_through_pkg_config() {
             .env("PKG_CONFIG_PATH", prefix.join("lib").join("pkgconfig"))
             .output()
             .expect("pkg-config (install pkg-config; .ci/run does)");
-        assert!(o.status.success(), "pkg-config {args:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "pkg-config {args:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         String::from_utf8_lossy(&o.stdout)
             .split_whitespace()
             .map(str::to_string)
@@ -389,7 +424,11 @@ fn installed_library_builds_bridges_through_pkg_config() {
         .arg(&exe_c)
         .output()
         .expect("cc");
-    assert!(o.status.success(), "cc: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "cc: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let exe_cpp = prefix.join("my-cpp-bridge");
     let model_o = prefix.join("model.o");
     let o = Process::new(std::env::var("CC").unwrap_or_else(|_| "cc".into()))
@@ -400,7 +439,11 @@ fn installed_library_builds_bridges_through_pkg_config() {
         .arg(&model_o)
         .output()
         .expect("cc");
-    assert!(o.status.success(), "cc model.c: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "cc model.c: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let o = Process::new(std::env::var("CXX").unwrap_or_else(|_| "c++".into()))
         .args(["-std=c++17", "-O1"])
         .arg(format!("-I{}", ex.display()))
@@ -408,16 +451,35 @@ fn installed_library_builds_bridges_through_pkg_config() {
         .arg(ex.join("cpp_bridge.cpp"))
         .arg(&model_o)
         .arg(format!("{libdir}/libomm_bridge.a"))
-        .args(["-lgcc_s", "-lutil", "-lrt", "-lpthread", "-lm", "-ldl", "-lc", "-o"])
+        .args([
+            "-lgcc_s",
+            "-lutil",
+            "-lrt",
+            "-lpthread",
+            "-lm",
+            "-ldl",
+            "-lc",
+            "-o",
+        ])
         .arg(&exe_cpp)
         .output()
         .expect("c++");
-    assert!(o.status.success(), "c++: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "c++: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // Both load and answer: a bad mode is named (exit 2).
     for exe in [&exe_c, &exe_cpp] {
-        let o = Process::new(exe).args(["--mode", "fast"]).output().expect("bridge");
+        let o = Process::new(exe)
+            .args(["--mode", "fast"])
+            .output()
+            .expect("bridge");
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(2), "{}: {err}", exe.display());
-        assert!(err.contains("--mode must be one of lockstep, paced, realtime"), "{err}");
+        assert!(
+            err.contains("--mode must be one of lockstep, paced, realtime"),
+            "{err}"
+        );
     }
 }

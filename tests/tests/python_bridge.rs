@@ -24,7 +24,6 @@ use std::process::Command as Process;
 use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
-
 /// `target/` of this build (the parent of `target/<profile>/`).
 fn target_dir() -> PathBuf {
     bin_path("omm-controller")

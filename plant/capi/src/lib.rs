@@ -130,7 +130,9 @@ pub fn guard(f: impl FnOnce() -> Result<c_int, Error>) -> c_int {
                 .map(|s| s.to_string())
                 .or_else(|| payload.downcast_ref::<String>().cloned())
                 .unwrap_or_else(|| "unknown panic".into());
-            set_last_error(&format!("internal error (panic caught at the C boundary): {what}"));
+            set_last_error(&format!(
+                "internal error (panic caught at the C boundary): {what}"
+            ));
             OMM_BRIDGE_ERR_PANIC
         }
     }

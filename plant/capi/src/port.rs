@@ -24,7 +24,9 @@ use crate::runtime::{
 use crate::{guard, Error, OMM_BRIDGE_ERR_IO, OMM_BRIDGE_ERR_ROBOT_TAKEN, OMM_BRIDGE_OK};
 use omm_plant::bridge::{judge, BridgeStats, Link, StampRing, Verdict};
 use omm_plant::Actuation;
-use omm_shared::abi::{command_service, qos, state_service, Command, PlantState, STATUS_SAFE_STATE};
+use omm_shared::abi::{
+    command_service, qos, state_service, Command, PlantState, STATUS_SAFE_STATE,
+};
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, Receiver, Sender};
 use omm_shared::latency::LatencyHistogram;
 use std::ffi::c_int;
@@ -167,8 +169,8 @@ impl Port {
         self.seq += 1;
         state.seq = self.seq;
         state.applied_command_seq = self.applied;
-        state.status = (state.status & !STATUS_SAFE_STATE)
-            | if self.safe { STATUS_SAFE_STATE } else { 0 };
+        state.status =
+            (state.status & !STATUS_SAFE_STATE) | if self.safe { STATUS_SAFE_STATE } else { 0 };
         state._pad = 0;
         state.stamp_ns = monotonic_ns();
         self.last_sim_time_ns = state.sim_time_ns;
@@ -197,7 +199,11 @@ impl Port {
     /// Waits up to `timeout_ns` for the command with `state_seq == k` and
     /// returns the judged actuation, the verdict and whether it arrived.
     /// Real-time safe (a `ppoll` on the command event).
-    pub fn wait_command(&mut self, k: u64, timeout_ns: u64) -> (Actuation, Verdict, Option<Command>) {
+    pub fn wait_command(
+        &mut self,
+        k: u64,
+        timeout_ns: u64,
+    ) -> (Actuation, Verdict, Option<Command>) {
         let deadline = monotonic_ns().saturating_add(timeout_ns);
         let mut found = None;
         let mut now;
@@ -383,7 +389,9 @@ pub unsafe extern "C" fn omm_bridge_port_open(cfg: *const Config, code: *mut c_i
 pub unsafe extern "C" fn omm_bridge_port_publish(port: *mut Port, state: *mut PlantState) -> c_int {
     guard(|| {
         if port.is_null() || state.is_null() {
-            return Err(Error::invalid("omm_bridge_port_publish: port and state must not be NULL"));
+            return Err(Error::invalid(
+                "omm_bridge_port_publish: port and state must not be NULL",
+            ));
         }
         // SAFETY: non-NULL, the caller's contract.
         let (p, s) = unsafe { (&mut *port, &mut *state) };
@@ -469,7 +477,9 @@ pub unsafe extern "C" fn omm_bridge_port_controller_present(port: *const Port) -
 pub unsafe extern "C" fn omm_bridge_port_report(port: *const Port, report: *mut Report) -> c_int {
     guard(|| {
         if port.is_null() || report.is_null() {
-            return Err(Error::invalid("omm_bridge_port_report: port and report must not be NULL"));
+            return Err(Error::invalid(
+                "omm_bridge_port_report: port and report must not be NULL",
+            ));
         }
         check_report_ptr(report)?;
         // SAFETY: non-NULL, the caller's contract.

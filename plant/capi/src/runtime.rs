@@ -299,8 +299,7 @@ pub unsafe fn check_config(c: &Config) -> Result<Checked, Error> {
     }
     let mode = mode_of(c.mode)?;
     // SAFETY: the caller's contract.
-    let robot =
-        unsafe { c_str(c.robot, "robot") }?.unwrap_or(omm_shared::abi::DEFAULT_ROBOT);
+    let robot = unsafe { c_str(c.robot, "robot") }?.unwrap_or(omm_shared::abi::DEFAULT_ROBOT);
     let mut b = BridgeConfig::new(robot, mode);
     b.period_ns = c.period_ns;
     b.duration_ns = (c.duration_ns > 0).then_some(c.duration_ns);
@@ -510,12 +509,16 @@ pub unsafe extern "C" fn omm_bridge_run(
         // SAFETY: non-NULL, the caller's contract.
         let backend = CBackend::new(unsafe { &*backend })?;
         if checked.handle_signals {
-            rt::install_stop_handler().map_err(|e| Error::config(format!("handle_signals: {e}")))?;
+            rt::install_stop_handler()
+                .map_err(|e| Error::config(format!("handle_signals: {e}")))?;
         }
         let out_dir = checked.out_dir.clone();
         if let Some(d) = &out_dir {
             std::fs::create_dir_all(d.join("plant")).map_err(|e| {
-                Error::new(crate::OMM_BRIDGE_ERR_IO, format!("out_dir: {}: {e}", d.display()))
+                Error::new(
+                    crate::OMM_BRIDGE_ERR_IO,
+                    format!("out_dir: {}: {e}", d.display()),
+                )
             })?;
         }
         let bridge = Bridge::new(checked.bridge, backend)?;
@@ -566,7 +569,11 @@ mod tests {
             assert!(e.message.contains(needle), "{} lacks {needle}", e.message);
         };
         let cfg = crate::OMM_BRIDGE_ERR_CONFIG;
-        bad(&|c| c.struct_size = 8, "struct_size", OMM_BRIDGE_ERR_INVALID_ARGUMENT);
+        bad(
+            &|c| c.struct_size = 8,
+            "struct_size",
+            OMM_BRIDGE_ERR_INVALID_ARGUMENT,
+        );
         bad(&|c| c.mode = 7, "mode = 7", cfg);
         bad(&|c| c.period_ns = 5, "period_ns", cfg);
         bad(&|c| c.deadline_ns = c.period_ns, "deadline_ns", cfg);
@@ -596,7 +603,10 @@ mod tests {
         assert_eq!(d.bridge.deadline_ns, omm_plant::bridge::DEFAULT_DEADLINE_NS);
         c.deadline_ns = 300_000;
         // SAFETY: NULL strings.
-        assert_eq!(unsafe { check_config(&c) }.unwrap().bridge.deadline_ns, 300_000);
+        assert_eq!(
+            unsafe { check_config(&c) }.unwrap().bridge.deadline_ns,
+            300_000
+        );
         c.deadline_ns = 10;
         // SAFETY: NULL strings.
         let e = unsafe { check_config(&c) }.unwrap_err();
@@ -607,7 +617,12 @@ mod tests {
     fn run_refuses_null_pointers_and_a_backend_without_read() {
         // SAFETY: NULL pointers are the case under test.
         let code = unsafe {
-            omm_bridge_run(std::ptr::null(), std::ptr::null(), std::ptr::null(), std::ptr::null_mut())
+            omm_bridge_run(
+                std::ptr::null(),
+                std::ptr::null(),
+                std::ptr::null(),
+                std::ptr::null_mut(),
+            )
         };
         assert_eq!(code, OMM_BRIDGE_ERR_INVALID_ARGUMENT);
         let mut cfg = default_config();
