@@ -4,9 +4,9 @@
 #
 #   pingpong    omm-pingpong --period-us 1000   (raw IPC floor, 1 kHz pings)
 #   plant-rt    omm-plant      realtime  + omm-controller realtime
+#   plant-paced omm-plant      paced     + omm-controller paced
 #   c-rt        omm-c-bridge   realtime  + omm-controller realtime (runtime API)
-#   c-paced     omm-c-bridge   paced     + omm-controller paced    (runtime API;
-#               only when the runtime has paced mode, else reported as such)
+#   c-paced     omm-c-bridge   paced     + omm-controller paced    (runtime API)
 #   cpp-paced   omm-cpp-bridge paced     + omm-controller paced    (port API)
 #
 # Round trip = state published -> its first command received, the same
@@ -43,14 +43,15 @@ pair() { # name controller-mode bridge-cmd...
   "$@" --robot "rtt-$name" --duration "$SECS" --out "$d" >"$d/bridge.log" 2>&1 || {
     echo "$name: the bridge failed:"; cat "$d/bridge.log"; kill -TERM $c; wait $c || true; return 0; }
   kill -TERM $c; wait $c || true
-  printf '%-10s %s\n' "$name" "$(pct "$d/plant/summary.json")"
+  printf '%-11s %s\n' "$name" "$(pct "$d/plant/summary.json")"
 }
 
-echo "round trip [us]   p50       p90       p99     p99.9       max        n   ($SECS s each)"
+echo "round trip [us]    p50       p90       p99     p99.9       max        n   ($SECS s each)"
 "$BIN/omm-pingpong" --period-us 1000 --duration "$SECS" --out "$OUT/pingpong" --robot rtt-pp \
   >"$OUT/pingpong.log" 2>&1
-printf '%-10s %s\n' pingpong "$(pct "$OUT/pingpong/pingpong/summary.json")"
+printf '%-11s %s\n' pingpong "$(pct "$OUT/pingpong/pingpong/summary.json")"
 pair plant-rt realtime "$BIN/omm-plant" --mode realtime --cpu 0 --priority 70
+pair plant-paced paced "$BIN/omm-plant" --mode paced --cpu 0 --priority 70
 pair c-rt realtime "$EX/omm-c-bridge" --mode realtime --cpu 0 --priority 70
 pair c-paced paced "$EX/omm-c-bridge" --mode paced --cpu 0 --priority 70
 pair cpp-paced paced "$EX/omm-cpp-bridge" --mode paced
