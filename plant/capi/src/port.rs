@@ -27,7 +27,7 @@ use omm_plant::Actuation;
 use omm_shared::abi::{
     command_service, qos, state_service, Command, PlantState, STATUS_SAFE_STATE,
 };
-use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, Receiver, Sender};
+use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, Receiver, SendError, Sender};
 use omm_shared::latency::LatencyHistogram;
 use std::ffi::c_int;
 use std::path::{Path, PathBuf};
@@ -165,7 +165,7 @@ impl Port {
     /// Publishes `state` with the next seq; fills in `seq`, `stamp_ns`,
     /// `applied_command_seq` and the safe bit (the caller's `status` bits
     /// are kept). Real-time safe.
-    pub fn publish(&mut self, state: &mut PlantState) -> Result<(), ()> {
+    pub fn publish(&mut self, state: &mut PlantState) -> Result<(), SendError> {
         self.seq += 1;
         state.seq = self.seq;
         state.applied_command_seq = self.applied;
@@ -177,11 +177,9 @@ impl Port {
         self.ring.published(state.seq, state.stamp_ns);
         self.stamps[(state.seq as usize) & (RING - 1)] = (state.seq, state.stamp_ns);
         self.stats.states_published += 1;
-        if self.state_tx.send(state).is_err() {
-            self.stats.send_errors += 1;
-            return Err(());
-        }
-        Ok(())
+        self.state_tx
+            .send(state)
+            .inspect_err(|_| self.stats.send_errors += 1)
     }
 
     fn book(&mut self, cmd: &Command, now_ns: u64) {
@@ -398,7 +396,7 @@ pub unsafe extern "C" fn omm_bridge_port_publish(port: *mut Port, state: *mut Pl
         Ok(match p.publish(s) {
             Ok(()) => OMM_BRIDGE_OK,
             // No message: that would allocate in the cycle.
-            Err(()) => crate::OMM_BRIDGE_ERR_IPC,
+            Err(SendError) => crate::OMM_BRIDGE_ERR_IPC,
         })
     })
 }
