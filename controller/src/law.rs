@@ -208,9 +208,19 @@ impl ArmLaw {
     ///
     /// Real-time safe: no allocation, no lock.
     pub fn update(&mut self, state: &PlantState, t: f64) -> Command {
+        let des = self.cfg.trajectory.eval(t);
+        self.update_with(state, t, &des)
+    }
+
+    /// [`ArmLaw::update`] with the desired state `des` at `t` given by the
+    /// caller (the reference in force: the scenario's trajectory or a
+    /// received one).
+    ///
+    /// Real-time safe: no allocation, no lock.
+    pub fn update_with(&mut self, state: &PlantState, t: f64, des: &Desired) -> Command {
+        let des = *des;
         let q = Vector6::from(state.q);
         let qd = Vector6::from(state.qd);
-        let des = self.cfg.trajectory.eval(t);
         let qdes = Vector6::from(des.q);
         let qd_des = Vector6::from(des.qd);
         let qdd_des = Vector6::from(des.qdd);

@@ -9,6 +9,7 @@
 //! * [`safety`]: the Run/Hold state machine of DESIGN.md section 4.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
+//! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
 //! * [`alloc_count`]: the counting global allocator of the binary.
 
 pub mod alloc_count;
@@ -18,5 +19,6 @@ pub mod rbf;
 pub mod riccati;
 pub mod runtime;
 pub mod safety;
+pub mod trajectory;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

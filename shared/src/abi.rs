@@ -194,15 +194,21 @@ pub const CONTROLLER_AHC: u32 = 0;
 /// `ControllerStatus.controller`: computed-torque baseline.
 pub const CONTROLLER_CTC: u32 = 1;
 
+/// `ControllerStatus.reference`: the scenario's built-in trajectory.
+pub const REFERENCE_SCENARIO: u32 = 0;
+/// `ControllerStatus.reference`: trajectories received on `omm/<robot>/trajectory`.
+pub const REFERENCE_TRAJECTORY: u32 = 1;
+
 /// Low-rate status of the controller for monitors
-/// (type name `omm::ControllerStatus.v1`, 192 bytes).
+/// (type name `omm::ControllerStatus.v2`, 320 bytes). Offsets 0..192 are
+/// those of `ControllerStatus.v1`; v2 adds the trajectory fields.
 ///
 /// | offset | field | type | meaning |
 /// |---|---|---|---|
 /// | 0 | seq | u64 | +1 per status sample, starts at 1 |
 /// | 8 | stamp_ns | u64 | `CLOCK_MONOTONIC` when published |
 /// | 16 | state_seq | u64 | seq of the last state used |
-/// | 24 | sim_time_ns | u64 | `sim_time_ns` of that state |
+/// | 24 | sim_time_ns | u64 | `sim_time_ns` of that state (the trajectory time) |
 /// | 32 | cycles | u64 | loop cycles since start |
 /// | 40 | overruns | u64 | missed periods (skipped, never caught up) |
 /// | 48 | hold_cycles | u64 | cycles that published `Hold` |
@@ -218,8 +224,18 @@ pub const CONTROLLER_CTC: u32 = 1;
 /// | 180 | controller | u32 | 0 AHC, 1 CTC |
 /// | 184 | hold_reason | u32 | `HOLD_*` bits of the last cycle, 0 in Run |
 /// | 188 | _pad | u32 | 0 |
+/// | 192 | traj_active_seq | u64 | seq of the trajectory message in force, 0 = none (holding the armed pose, or following the scenario) |
+/// | 200 | traj_time_left_ns | u64 | trajectory time until its last point, 0 once it holds the end |
+/// | 208 | traj_accepted | u64 | trajectory messages accepted |
+/// | 216 | traj_last_accepted_seq | u64 | seq of the last accepted message, 0 = none |
+/// | 224 | traj_last_refused_seq | u64 | seq of the last refused message, 0 = none |
+/// | 232 | traj_refused | [u64; 9] | messages refused, by reason: index `TRAJ_REFUSED_* − 1` |
+/// | 304 | traj_last_refusal | u32 | `TRAJ_REFUSED_*` code of the last refusal, 0 = none |
+/// | 308 | reference | u32 | `REFERENCE_SCENARIO` or `REFERENCE_TRAJECTORY` |
+/// | 312 | traj_pending | u32 | accepted messages waiting for their start time |
+/// | 316 | _pad2 | u32 | 0 |
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("omm::ControllerStatus.v1")]
+#[type_name("omm::ControllerStatus.v2")]
 #[repr(C)]
 pub struct ControllerStatus {
     /// +1 per status sample, starts at 1.
@@ -228,7 +244,7 @@ pub struct ControllerStatus {
     pub stamp_ns: u64,
     /// Seq of the last state used.
     pub state_seq: u64,
-    /// `sim_time_ns` of that state.
+    /// `sim_time_ns` of that state (the trajectory time base).
     pub sim_time_ns: u64,
     /// Loop cycles since start.
     pub cycles: u64,
@@ -260,11 +276,31 @@ pub struct ControllerStatus {
     pub hold_reason: u32,
     /// Explicit padding, always 0.
     pub _pad: u32,
+    /// Seq of the trajectory message in force, 0 = none.
+    pub traj_active_seq: u64,
+    /// Trajectory time left until the last point of the message in force [ns].
+    pub traj_time_left_ns: u64,
+    /// Trajectory messages accepted.
+    pub traj_accepted: u64,
+    /// Seq of the last accepted trajectory message, 0 = none.
+    pub traj_last_accepted_seq: u64,
+    /// Seq of the last refused trajectory message, 0 = none.
+    pub traj_last_refused_seq: u64,
+    /// Trajectory messages refused, by reason (index `TRAJ_REFUSED_* − 1`).
+    pub traj_refused: [u64; TRAJ_REFUSAL_REASONS],
+    /// `TRAJ_REFUSED_*` code of the last refusal, 0 = none.
+    pub traj_last_refusal: u32,
+    /// [`REFERENCE_SCENARIO`] or [`REFERENCE_TRAJECTORY`].
+    pub reference: u32,
+    /// Accepted messages waiting for their start time.
+    pub traj_pending: u32,
+    /// Explicit padding, always 0.
+    pub _pad2: u32,
 }
 
 impl ControllerStatus {
     /// The ABI type name, identical in every language binding.
-    pub const TYPE_NAME: &'static str = "omm::ControllerStatus.v1";
+    pub const TYPE_NAME: &'static str = "omm::ControllerStatus.v2";
 
     /// An all-zero sample.
     pub const fn zeroed() -> Self {
@@ -288,11 +324,131 @@ impl ControllerStatus {
             controller: CONTROLLER_AHC,
             hold_reason: 0,
             _pad: 0,
+            traj_active_seq: 0,
+            traj_time_left_ns: 0,
+            traj_accepted: 0,
+            traj_last_accepted_seq: 0,
+            traj_last_refused_seq: 0,
+            traj_refused: [0; TRAJ_REFUSAL_REASONS],
+            traj_last_refusal: 0,
+            reference: REFERENCE_SCENARIO,
+            traj_pending: 0,
+            _pad2: 0,
         }
     }
 }
 
 impl Default for ControllerStatus {
+    fn default() -> Self {
+        Self::zeroed()
+    }
+}
+
+/// Points in one `Trajectory` message.
+pub const TRAJ_MAX_POINTS: usize = 64;
+/// `Trajectory.flags` bit 0: `qd` given (else the controller derives the rates).
+pub const TRAJ_FLAG_QD: u32 = 1 << 0;
+/// `Trajectory.flags` bit 1: `qdd` given (else the controller derives the accelerations).
+pub const TRAJ_FLAG_QDD: u32 = 1 << 1;
+
+/// Refusal reason: `n_points` outside `1..=64`, or unknown `flags` bits.
+pub const TRAJ_REFUSED_N_POINTS: u32 = 1;
+/// Refusal reason: a non-finite value among the points in use.
+pub const TRAJ_REFUSED_NON_FINITE: u32 = 2;
+/// Refusal reason: `time_from_start_ns` not strictly increasing.
+pub const TRAJ_REFUSED_TIMES: u32 = 3;
+/// Refusal reason: a position outside the configured envelope.
+pub const TRAJ_REFUSED_ENVELOPE: u32 = 4;
+/// Refusal reason: an implied or given rate above the configured limit.
+pub const TRAJ_REFUSED_RATE: u32 = 5;
+/// Refusal reason: every point lies in the past.
+pub const TRAJ_REFUSED_PAST: u32 = 6;
+/// Refusal reason: a first point at `time_from_start = 0` farther than `max_jump` from the desired state.
+pub const TRAJ_REFUSED_JUMP: u32 = 7;
+/// Refusal reason: 16 accepted messages already wait for their start.
+pub const TRAJ_REFUSED_QUEUE_FULL: u32 = 8;
+/// Refusal reason: the controller follows its scenario (`reference = "scenario"`).
+pub const TRAJ_REFUSED_NOT_FOLLOWING: u32 = 9;
+/// Number of refusal reasons (`ControllerStatus.traj_refused` length).
+pub const TRAJ_REFUSAL_REASONS: usize = 9;
+
+/// A short description of a `TRAJ_REFUSED_*` code.
+pub fn refusal_reason_name(code: u32) -> &'static str {
+    match code {
+        TRAJ_REFUSED_N_POINTS => "n_points out of 1..=64 (or unknown flag bits)",
+        TRAJ_REFUSED_NON_FINITE => "a non-finite value",
+        TRAJ_REFUSED_TIMES => "time_from_start_ns not strictly increasing",
+        TRAJ_REFUSED_ENVELOPE => "a position outside the configured envelope",
+        TRAJ_REFUSED_RATE => "a rate above the configured limit",
+        TRAJ_REFUSED_PAST => "every point is in the past",
+        TRAJ_REFUSED_JUMP => "the first point at time_from_start = 0 is farther than max_jump from the desired state",
+        TRAJ_REFUSED_QUEUE_FULL => "16 accepted messages already wait for their start",
+        TRAJ_REFUSED_NOT_FOLLOWING => "the controller follows its scenario (reference = scenario)",
+        _ => "unknown reason",
+    }
+}
+
+/// The desired motion, joint-trajectory-controller style
+/// (type name `omm::Trajectory.v1`, 9 760 bytes).
+///
+/// | offset | field | type |
+/// |---|---|---|
+/// | 0 | seq | u64 |
+/// | 8 | stamp_ns | u64 |
+/// | 16 | start_time_ns | u64 |
+/// | 24 | n_points | u32 |
+/// | 28 | flags | u32 |
+/// | 32 | time_from_start_ns | [u64; 64] |
+/// | 544 | q | [[f64; 6]; 64] |
+/// | 3616 | qd | [[f64; 6]; 64] |
+/// | 6688 | qdd | [[f64; 6]; 64] |
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("omm::Trajectory.v1")]
+#[repr(C)]
+pub struct Trajectory {
+    /// +1 per message, starts at 1.
+    pub seq: u64,
+    /// `CLOCK_MONOTONIC` [ns] when published.
+    pub stamp_ns: u64,
+    /// Trajectory time [ns] (the `PlantState.sim_time_ns` base) at which
+    /// `time_from_start = 0`; 0 = the `sim_time_ns` of the first state the
+    /// controller handles after receiving the message.
+    pub start_time_ns: u64,
+    /// Points in use, `1..=64`.
+    pub n_points: u32,
+    /// [`TRAJ_FLAG_QD`], [`TRAJ_FLAG_QDD`].
+    pub flags: u32,
+    /// Time of each point after `start_time_ns` [ns], strictly increasing.
+    pub time_from_start_ns: [u64; TRAJ_MAX_POINTS],
+    /// Waypoints `x, y` [m], `θb, θ1, θ2, θ3` [rad].
+    pub q: [[f64; 6]; TRAJ_MAX_POINTS],
+    /// Their rates [m/s, rad/s] (if [`TRAJ_FLAG_QD`]).
+    pub qd: [[f64; 6]; TRAJ_MAX_POINTS],
+    /// Their accelerations [m/s², rad/s²] (if [`TRAJ_FLAG_QDD`]).
+    pub qdd: [[f64; 6]; TRAJ_MAX_POINTS],
+}
+
+impl Trajectory {
+    /// The ABI type name, identical in every language binding.
+    pub const TYPE_NAME: &'static str = "omm::Trajectory.v1";
+
+    /// An all-zero message (0 points: invalid until filled).
+    pub const fn zeroed() -> Self {
+        Self {
+            seq: 0,
+            stamp_ns: 0,
+            start_time_ns: 0,
+            n_points: 0,
+            flags: 0,
+            time_from_start_ns: [0; TRAJ_MAX_POINTS],
+            q: [[0.0; 6]; TRAJ_MAX_POINTS],
+            qd: [[0.0; 6]; TRAJ_MAX_POINTS],
+            qdd: [[0.0; 6]; TRAJ_MAX_POINTS],
+        }
+    }
+}
+
+impl Default for Trajectory {
     fn default() -> Self {
         Self::zeroed()
     }
@@ -337,6 +493,12 @@ pub fn status_service(robot: &str) -> String {
     format!("omm/{robot}/status")
 }
 
+/// `omm/<robot>/trajectory`: `Trajectory` publish-subscribe (max_publishers = 1,
+/// history 0, subscriber buffer 16) and its event service.
+pub fn trajectory_service(robot: &str) -> String {
+    format!("omm/{robot}/trajectory")
+}
+
 /// QoS shared by all omm services (DESIGN.md section 2).
 pub mod qos {
     /// History size of every publisher.
@@ -351,6 +513,14 @@ pub mod qos {
     pub const COMMAND_MAX_PUBLISHERS: usize = 1;
     /// Maximum publishers on the state and status services.
     pub const MAX_PUBLISHERS: usize = 2;
+    /// Maximum publishers on the trajectory service: one sender at a time.
+    pub const TRAJECTORY_MAX_PUBLISHERS: usize = 1;
+    /// History of the trajectory service: 0, so a restarted controller never
+    /// replays an old trajectory.
+    pub const TRAJECTORY_HISTORY_SIZE: usize = 0;
+    /// Subscriber buffer of the trajectory service: a burst of 16 messages is
+    /// seen whole, none overwritten.
+    pub const TRAJECTORY_SUBSCRIBER_BUFFER: usize = 16;
 }
 
 #[cfg(test)]
@@ -390,7 +560,6 @@ mod tests {
 
     #[test]
     fn controller_status_layout_matches_its_table() {
-        assert_eq!(size_of::<ControllerStatus>(), 192);
         assert_eq!(align_of::<ControllerStatus>(), 8);
         assert_eq!(offset_of!(ControllerStatus, seq), 0);
         assert_eq!(offset_of!(ControllerStatus, stamp_ns), 8);
@@ -411,6 +580,34 @@ mod tests {
         assert_eq!(offset_of!(ControllerStatus, controller), 180);
         assert_eq!(offset_of!(ControllerStatus, hold_reason), 184);
         assert_eq!(offset_of!(ControllerStatus, _pad), 188);
+        assert_eq!(size_of::<ControllerStatus>(), 320);
+        assert_eq!(offset_of!(ControllerStatus, traj_active_seq), 192);
+        assert_eq!(offset_of!(ControllerStatus, traj_time_left_ns), 200);
+        assert_eq!(offset_of!(ControllerStatus, traj_accepted), 208);
+        assert_eq!(offset_of!(ControllerStatus, traj_last_accepted_seq), 216);
+        assert_eq!(offset_of!(ControllerStatus, traj_last_refused_seq), 224);
+        assert_eq!(offset_of!(ControllerStatus, traj_refused), 232);
+        assert_eq!(offset_of!(ControllerStatus, traj_last_refusal), 304);
+        assert_eq!(offset_of!(ControllerStatus, reference), 308);
+        assert_eq!(offset_of!(ControllerStatus, traj_pending), 312);
+        assert_eq!(offset_of!(ControllerStatus, _pad2), 316);
+    }
+
+    #[test]
+    fn trajectory_layout_matches_design_table() {
+        assert_eq!(size_of::<Trajectory>(), 9760);
+        assert_eq!(align_of::<Trajectory>(), 8);
+        assert_eq!(offset_of!(Trajectory, seq), 0);
+        assert_eq!(offset_of!(Trajectory, stamp_ns), 8);
+        assert_eq!(offset_of!(Trajectory, start_time_ns), 16);
+        assert_eq!(offset_of!(Trajectory, n_points), 24);
+        assert_eq!(offset_of!(Trajectory, flags), 28);
+        assert_eq!(offset_of!(Trajectory, time_from_start_ns), 32);
+        assert_eq!(offset_of!(Trajectory, q), 544);
+        assert_eq!(offset_of!(Trajectory, qd), 3616);
+        assert_eq!(offset_of!(Trajectory, qdd), 6688);
+        assert_eq!(Trajectory::TYPE_NAME, "omm::Trajectory.v1");
+        assert_eq!(trajectory_service("robot0"), "omm/robot0/trajectory");
     }
 
     #[test]
@@ -428,12 +625,12 @@ mod tests {
             );
             assert_eq!(
                 <ControllerStatus as iceoryx2::prelude::ZeroCopySend>::type_name(),
-                "omm::ControllerStatus.v1"
+                "omm::ControllerStatus.v2"
             );
         }
         assert_eq!(PlantState::TYPE_NAME, "omm::PlantState.v1");
         assert_eq!(Command::TYPE_NAME, "omm::Command.v1");
-        assert_eq!(ControllerStatus::TYPE_NAME, "omm::ControllerStatus.v1");
+        assert_eq!(ControllerStatus::TYPE_NAME, "omm::ControllerStatus.v2");
     }
 
     #[test]

@@ -143,12 +143,44 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
     /// Opens or creates `name` with the omm QoS and `max_publishers`.
     pub fn open(node: &Node<Ipc>, name: &str, max_publishers: usize) -> Result<Self, IpcError> {
         use crate::abi::qos;
+        Self::open_with(
+            node,
+            name,
+            max_publishers,
+            qos::HISTORY_SIZE,
+            qos::SUBSCRIBER_BUFFER,
+        )
+    }
+
+    /// Opens or creates `omm/<robot>/trajectory` with its own QoS
+    /// (max_publishers = 1, history 0, subscriber buffer 16).
+    pub fn open_trajectory(node: &Node<Ipc>, name: &str) -> Result<Self, IpcError> {
+        use crate::abi::qos;
+        Self::open_with(
+            node,
+            name,
+            qos::TRAJECTORY_MAX_PUBLISHERS,
+            qos::TRAJECTORY_HISTORY_SIZE,
+            qos::TRAJECTORY_SUBSCRIBER_BUFFER,
+        )
+    }
+
+    /// Opens or creates `name` with `max_publishers`, the publishers'
+    /// `history` and the subscribers' `buffer` (the other QoS as [`Channel::open`]).
+    pub fn open_with(
+        node: &Node<Ipc>,
+        name: &str,
+        max_publishers: usize,
+        history: usize,
+        buffer: usize,
+    ) -> Result<Self, IpcError> {
+        use crate::abi::qos;
         let sn = ServiceName::new(name).map_err(|e| other(format!("service name '{name}'"), e))?;
         let ps = node
             .service_builder(&sn)
             .publish_subscribe::<T>()
-            .history_size(qos::HISTORY_SIZE)
-            .subscriber_max_buffer_size(qos::SUBSCRIBER_BUFFER)
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
             .enable_safe_overflow(true)
             .max_subscribers(qos::MAX_SUBSCRIBERS)
             .max_publishers(max_publishers)
@@ -295,6 +327,17 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             last = Some(*sample.payload());
         }
         last
+    }
+
+    /// The oldest sample not yet received, if any (in order; for services
+    /// where every sample counts, such as the trajectory).
+    ///
+    /// Real-time safe: no allocation.
+    pub fn next(&self) -> Option<T> {
+        match self.subscriber.receive() {
+            Ok(Some(sample)) => Some(*sample.payload()),
+            _ => None,
+        }
     }
 
     /// Waits until the publisher notifies or `timeout` elapses; drains the
