@@ -76,6 +76,119 @@ impl Default for Limits {
     }
 }
 
+/// The reference the controller follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum Reference {
+    /// The scenario's built-in trajectory (the paper's sinusoids).
+    #[default]
+    Scenario,
+    /// `omm::Trajectory.v1` messages on `omm/<robot>/trajectory`; before the
+    /// first one, the pose measured when the controller first armed.
+    Trajectory,
+}
+
+impl Reference {
+    /// `"scenario"` or `"trajectory"`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Scenario => "scenario",
+            Self::Trajectory => "trajectory",
+        }
+    }
+
+    /// Parses `scenario` / `trajectory`.
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "scenario" => Some(Self::Scenario),
+            "trajectory" => Some(Self::Trajectory),
+            _ => None,
+        }
+    }
+}
+
+/// Limits a received trajectory is checked against (a message that breaks
+/// one is refused whole). Axis order `x, y, θb, θ1, θ2, θ3`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajectoryConfig {
+    /// Lowest position of each axis [m, m, rad, rad, rad, rad]
+    /// (default −100 each); finite, in −1e6..=1e6, below `position_max`.
+    pub position_min: [f64; 6],
+    /// Highest position of each axis [m, m, rad, rad, rad, rad]
+    /// (default 100 each); finite, in −1e6..=1e6, above `position_min`.
+    pub position_max: [f64; 6],
+    /// Largest rate of each axis [m/s, m/s, rad/s, rad/s, rad/s, rad/s]: the
+    /// secant rate between consecutive points and any given `qd`
+    /// (default 2 m/s, 2 m/s, 2 rad/s, 3 rad/s each arm joint); finite, in (0, 1e4].
+    pub max_rate: [f64; 6],
+    /// Largest distance of a first point at `time_from_start = 0` from the
+    /// desired state [m, m, rad, rad, rad, rad] (default 0.05 each); finite, in 0..=1e3.
+    pub max_jump: [f64; 6],
+}
+
+impl Default for TrajectoryConfig {
+    fn default() -> Self {
+        Self {
+            position_min: [-100.0; 6],
+            position_max: [100.0; 6],
+            max_rate: [2.0, 2.0, 2.0, 3.0, 3.0, 3.0],
+            max_jump: [0.05; 6],
+        }
+    }
+}
+
+impl TrajectoryConfig {
+    /// The follower's limits.
+    pub fn limits(&self) -> crate::trajectory::TrajLimits {
+        crate::trajectory::TrajLimits {
+            position_min: self.position_min,
+            position_max: self.position_max,
+            max_rate: self.max_rate,
+            max_jump: self.max_jump,
+        }
+    }
+
+    fn validate(&self) -> Result<(), ConfigError> {
+        const AXES: [&str; 6] = ["x", "y", "theta_b", "theta1", "theta2", "theta3"];
+        for i in 0..6 {
+            let (lo, hi) = (self.position_min[i], self.position_max[i]);
+            for (name, v) in [("position_min", lo), ("position_max", hi)] {
+                if !(v.is_finite() && (-1e6..=1e6).contains(&v)) {
+                    return Err(field_err(
+                        &format!("trajectory.{name}[{i}]"),
+                        format!("({}) = {v} must be finite and in -1e6..=1e6 [m or rad]", AXES[i]),
+                    ));
+                }
+            }
+            if lo >= hi {
+                return Err(field_err(
+                    &format!("trajectory.position_min[{i}]"),
+                    format!(
+                        "({}) = {lo} must be below trajectory.position_max[{i}] = {hi}",
+                        AXES[i]
+                    ),
+                ));
+            }
+            let r = self.max_rate[i];
+            if !(r.is_finite() && r > 0.0 && r <= 1e4) {
+                return Err(field_err(
+                    &format!("trajectory.max_rate[{i}]"),
+                    format!("({}) = {r} must be finite and in (0, 1e4] [m/s or rad/s]", AXES[i]),
+                ));
+            }
+            let j = self.max_jump[i];
+            if !(j.is_finite() && (0.0..=1e3).contains(&j)) {
+                return Err(field_err(
+                    &format!("trajectory.max_jump[{i}]"),
+                    format!("({}) = {j} must be finite and in 0..=1e3 [m or rad]", AXES[i]),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Trajectory log (`trajectory.csv`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -130,6 +243,9 @@ pub struct ControllerConfig {
     /// `"paper"` (default, built in) or a scenario TOML file (gains,
     /// trajectory, settle time). CLI `--scenario`.
     pub scenario: String,
+    /// `"scenario"` (default: the scenario's trajectory) or `"trajectory"`
+    /// (messages on `omm/<robot>/trajectory`). CLI `--reference`.
+    pub reference: Reference,
     /// Loop period [ns] (default 1_000_000 = 1 kHz); 100_000..=100_000_000.
     pub period_ns: u64,
     /// Run length [s]; 0 = until SIGINT/SIGTERM (default 0); 0..=1e7.
@@ -167,6 +283,8 @@ pub struct ControllerConfig {
     pub alloc_warmup_cycles: u64,
     /// Plausibility limits of the state.
     pub limits: Limits,
+    /// Limits of received trajectories.
+    pub trajectory: TrajectoryConfig,
     /// Trajectory log.
     pub log: LogConfig,
     /// Latency histograms.
@@ -180,6 +298,7 @@ impl Default for ControllerConfig {
             mode: Mode::Realtime,
             controller: ControllerKind::Ahc,
             scenario: "paper".to_string(),
+            reference: Reference::Scenario,
             period_ns: 1_000_000,
             duration_s: 0.0,
             out: "out".to_string(),
@@ -194,6 +313,7 @@ impl Default for ControllerConfig {
             status_every: 100,
             alloc_warmup_cycles: 1000,
             limits: Limits::default(),
+            trajectory: TrajectoryConfig::default(),
             log: LogConfig::default(),
             latency: LatencyConfig::default(),
         }
@@ -362,6 +482,7 @@ impl ControllerConfig {
         positive("limits.linear_rate_m_s", l.linear_rate_m_s, "m/s")?;
         positive("limits.angular_rate_rad_s", l.angular_rate_rad_s, "rad/s")?;
         positive("limits.wheel_rate_rad_s", l.wheel_rate_rad_s, "rad/s")?;
+        self.trajectory.validate()?;
         int_range("log.every", self.log.every, 1, 1_000_000, "states")?;
         int_range("log.ring_rows", self.log.ring_rows, 1, 10_000_000, "rows")?;
         int_range(
@@ -442,6 +563,33 @@ mod tests {
         );
         let e = ControllerConfig::from_toml_str("priority = 120\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("0..=99"), "{e}");
+    }
+
+    #[test]
+    fn trajectory_limits_and_reference_are_validated() {
+        let c = ControllerConfig::from_toml_str("reference = \"trajectory\"\n", "c.toml").unwrap();
+        assert_eq!(c.reference, Reference::Trajectory);
+        let e = ControllerConfig::from_toml_str("reference = \"teleop\"\n", "c.toml").unwrap_err();
+        assert!(e.to_string().contains("teleop"), "{e}");
+        let e = ControllerConfig::from_toml_str(
+            "[trajectory]\nmax_rate = [1.0, 1.0, 1.0, 0.0, 1.0, 1.0]\n",
+            "c.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "trajectory.max_rate[3]");
+        assert!(e.to_string().contains("(0, 1e4]"), "{e}");
+        let e = ControllerConfig::from_toml_str(
+            "[trajectory]\nposition_min = [5.0, -1.0, -1.0, -1.0, -1.0, -1.0]\nposition_max = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n",
+            "c.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "trajectory.position_min[0]");
+        let e = ControllerConfig::from_toml_str(
+            "[trajectory]\nmax_jump = [0.1, 0.1, 0.1, 0.1, 0.1, -0.1]\n",
+            "c.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "trajectory.max_jump[5]");
     }
 
     #[test]

@@ -3,10 +3,11 @@
 //! ```text
 //! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
 //!                [--controller ahc|ctc] [--mode realtime|lockstep]
+//!                [--reference scenario|trajectory]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
 //! ```
 //!
-//! Reads `omm/<robot>/state`, publishes `omm/<robot>/command` (as its single
+//! Reads `omm/<robot>/state` and `omm/<robot>/trajectory`, publishes `omm/<robot>/command` (as its single
 //! publisher) and `omm/<robot>/status`. At exit (duration elapsed or
 //! SIGINT/SIGTERM: final Hold, exit 0) writes `<out>/controller/`:
 //! `wake.hgrm`, `period.hgrm`, `compute.hgrm`, `state_age.hgrm`,
@@ -20,12 +21,12 @@
 
 use clap::Parser;
 use omm_controller::alloc_count::{self, CountingAlloc};
-use omm_controller::config::{ConfigError, ControllerConfig, Mode};
+use omm_controller::config::{ConfigError, ControllerConfig, Mode, Reference};
 use omm_controller::runtime::{metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock};
 use omm_controller::safety::SafetyConfig;
 use omm_controller::{ArmLaw, LawConfig};
-use omm_shared::abi::{command_service, qos, state_service, status_service};
-use omm_shared::abi::{Command, ControllerStatus, PlantState};
+use omm_shared::abi::{command_service, qos, state_service, status_service, trajectory_service};
+use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::ipc::{self, Channel, IpcError};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::rt::{self, RtRequest};
@@ -65,6 +66,10 @@ struct Cli {
     /// `realtime` or `lockstep` [default: realtime].
     #[arg(long, value_name = "realtime|lockstep")]
     mode: Option<String>,
+    /// `scenario` (the scenario's trajectory) or `trajectory` (messages on
+    /// omm/<robot>/trajectory) [default: scenario].
+    #[arg(long, value_name = "scenario|trajectory")]
+    reference: Option<String>,
     /// Run length [s]; absent or 0 = until SIGINT/SIGTERM. Lockstep: states answered × period.
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -149,6 +154,15 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
                 "mode",
                 "--mode",
                 format!("'{m}' must be realtime or lockstep"),
+            )
+        })?;
+    }
+    if let Some(r) = &cli.reference {
+        cfg.reference = Reference::parse(r).ok_or_else(|| {
+            cli_error(
+                "reference",
+                "--reference",
+                format!("'{r}' must be scenario or trajectory"),
             )
         })?;
     }
@@ -278,10 +292,14 @@ fn loop_thread(
         }
         Err(e) => return Err(ipc_err(e)),
     };
+    let traj_rx = Channel::<Trajectory>::open_trajectory(&node, &trajectory_service(&robot))
+        .and_then(|ch| ch.receiver())
+        .map_err(ipc_err)?;
     let ports = IpcPorts {
         state: state_rx,
         command,
         status: status_tx,
+        trajectory: Some(traj_rx),
     };
 
     // In lockstep a run of N periods has N + 1 states (t = 0 … N·period) and
@@ -325,6 +343,9 @@ fn loop_thread(
     )
     .map_err(|e| Fail::Run(format!("{}: {e}", hlog_path.display())))?;
     let mut ctl = Controller::new(ports, MonotonicClock, loop_cfg, law, safety, Some(hlog));
+    if cfg.reference == Reference::Trajectory {
+        ctl.follow_trajectories(cfg.trajectory.limits());
+    }
 
     // Real-time set-up of this thread (after every allocation above).
     let rt_report = rt::setup_thread(&RtRequest {
@@ -342,9 +363,10 @@ fn loop_thread(
         None => "until SIGINT/SIGTERM".to_string(),
     };
     println!(
-        "omm-controller: robot {robot}, {}, {} mode, period {} µs, {duration}; real-time: {}",
+        "omm-controller: robot {robot}, {}, {} mode, reference {}, period {} µs, {duration}; real-time: {}",
         cfg.controller.name(),
         cfg.mode.name(),
+        cfg.reference.name(),
         cfg.period_ns as f64 / 1000.0,
         rt_report.one_line()
     );
@@ -444,6 +466,18 @@ fn loop_thread(
             t.rms_after_settle[3],
             t.rms_after_settle[4],
             t.rms_after_settle[5]
+        );
+    }
+    let r = &report.reference;
+    if cfg.reference == Reference::Trajectory || r.counters.refused_total() > 0 {
+        println!(
+            "omm-controller: reference {}: {} trajectory message(s) accepted, {} refused (last refused seq {}: {}), seq in force {}",
+            r.kind,
+            r.counters.accepted,
+            r.counters.refused_total(),
+            r.counters.last_refused_seq,
+            omm_shared::abi::refusal_reason_name(r.counters.last_refusal),
+            r.active_seq
         );
     }
     print_percentile_table(&ctl.histograms().named());

@@ -22,11 +22,15 @@
 
 use crate::alloc_count::{self, AllocStats};
 use crate::law::ArmLaw;
+use crate::config::Reference;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
+use crate::trajectory::{Follower, TrajCounters, TrajLimits};
 use omm_shared::abi::{
-    Command, ControllerStatus, PlantState, CONTROLLER_AHC, CONTROLLER_CTC, HOLD_NON_FINITE,
-    HOLD_SHUTDOWN, MODE_HOLD,
+    qos, Command, ControllerStatus, PlantState, Trajectory, CONTROLLER_AHC, CONTROLLER_CTC,
+    HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD, REFERENCE_SCENARIO, REFERENCE_TRAJECTORY,
+    TRAJ_REFUSED_NOT_FOLLOWING,
 };
+use omm_shared::scenario::Desired;
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
 use omm_shared::scenario::ControllerKind;
@@ -49,6 +53,10 @@ pub trait Ports {
     fn send_command(&mut self, c: &Command) -> bool;
     /// Publishes a status sample; false on failure. Real-time safe.
     fn send_status(&mut self, s: &ControllerStatus) -> bool;
+    /// The oldest trajectory message not yet taken, if any. Real-time safe.
+    fn next_trajectory(&mut self) -> Option<Trajectory> {
+        None
+    }
 }
 
 /// The loop's clock.
@@ -83,6 +91,8 @@ pub struct IpcPorts {
     pub command: Sender<Command>,
     /// `omm/<robot>/status`.
     pub status: Sender<ControllerStatus>,
+    /// `omm/<robot>/trajectory` (None: no trajectory subscriber).
+    pub trajectory: Option<Receiver<Trajectory>>,
 }
 
 impl Ports for IpcPorts {
@@ -105,6 +115,12 @@ impl Ports for IpcPorts {
     #[inline]
     fn send_status(&mut self, s: &ControllerStatus) -> bool {
         self.status.send(s).is_ok()
+    }
+    #[inline]
+    fn next_trajectory(&mut self) -> Option<Trajectory> {
+        let rx = self.trajectory.as_ref()?;
+        rx.drain_events();
+        rx.next()
     }
 }
 
@@ -356,6 +372,22 @@ pub struct RunReport {
     pub wall_s: f64,
     /// Trajectory-log rows dropped because the ring was full.
     pub log_rows_overwritten: u64,
+    /// The reference followed and the trajectory messages handled.
+    pub reference: ReferenceSummary,
+}
+
+/// The reference of a run, for `summary.json`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct ReferenceSummary {
+    /// `"scenario"` or `"trajectory"`.
+    pub kind: &'static str,
+    /// Seq of the trajectory message in force at the end, 0 = none.
+    pub active_seq: u64,
+    /// Messages waiting for their start at the end.
+    pub pending: usize,
+    /// Accepted / refused counts.
+    #[serde(flatten)]
+    pub counters: TrajCounters,
 }
 
 /// The control loop: law, safety, measurements, and the ports it talks through.
@@ -390,6 +422,8 @@ pub struct Controller<P: Ports, C: Clock> {
     loop_start_ns: u64,
     loop_end_ns: u64,
     stop_reason: StopReason,
+    reference: Reference,
+    follower: Follower,
 }
 
 impl<P: Ports, C: Clock> std::fmt::Debug for Controller<P, C> {
@@ -457,8 +491,89 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             loop_start_ns: 0,
             loop_end_ns: 0,
             stop_reason: StopReason::Signal,
+            reference: Reference::Scenario,
+            follower: Follower::new(TrajLimits {
+                position_min: [f64::NEG_INFINITY; 6],
+                position_max: [f64::INFINITY; 6],
+                max_rate: [f64::INFINITY; 6],
+                max_jump: [0.0; 6],
+            }),
             cfg,
         }
+    }
+
+    /// Follows `omm/<robot>/trajectory` messages checked against `limits`
+    /// instead of the scenario's trajectory (`--reference trajectory`).
+    /// Not real-time safe (allocates the follower); call before the loop.
+    pub fn follow_trajectories(&mut self, limits: TrajLimits) {
+        self.reference = Reference::Trajectory;
+        self.follower = Follower::new(limits);
+    }
+
+    /// The trajectory follower.
+    pub fn follower(&self) -> &Follower {
+        &self.follower
+    }
+
+    /// Takes the received trajectory messages (at most the subscriber
+    /// buffer per cycle) and splices those that are due, at the trajectory
+    /// time of the last state. Following the scenario, each message is
+    /// refused (`TRAJ_REFUSED_NOT_FOLLOWING`). Before the first arming
+    /// the messages stay queued in the subscriber.
+    ///
+    /// Real-time safe: no allocation.
+    fn poll_trajectories(&mut self, last: Option<&PlantState>) {
+        let Some(s) = last else { return };
+        let now = s.sim_time_ns;
+        match self.reference {
+            Reference::Scenario => {
+                for _ in 0..qos::TRAJECTORY_SUBSCRIBER_BUFFER {
+                    let Some(m) = self.ports.next_trajectory() else {
+                        break;
+                    };
+                    self.follower.refuse(m.seq, TRAJ_REFUSED_NOT_FOLLOWING);
+                }
+            }
+            Reference::Trajectory => {
+                if !self.follower.is_armed() {
+                    return;
+                }
+                for _ in 0..qos::TRAJECTORY_SUBSCRIBER_BUFFER {
+                    let Some(m) = self.ports.next_trajectory() else {
+                        break;
+                    };
+                    let _ = self.follower.offer(&m, now);
+                }
+                self.follower.advance(now);
+            }
+        }
+    }
+
+    /// The desired state of the reference in force at the state's time.
+    /// Real-time safe.
+    #[inline]
+    fn desired(&self, s: &PlantState) -> Desired {
+        match self.reference {
+            Reference::Scenario => self
+                .law
+                .config()
+                .trajectory
+                .eval(s.sim_time_ns as f64 * 1e-9),
+            Reference::Trajectory => self.follower.sample(s.sim_time_ns),
+        }
+    }
+
+    /// One law step from `s` with the desired state of the reference in
+    /// force; following trajectories, the first step holds the measured pose.
+    /// Real-time safe.
+    #[inline]
+    fn law_step(&mut self, s: &PlantState) -> Command {
+        if self.reference == Reference::Trajectory && !self.follower.is_armed() {
+            self.follower.hold_at(&s.q, s.sim_time_ns);
+            self.poll_trajectories(Some(s));
+        }
+        let des = self.desired(s);
+        self.law.update_with(s, s.sim_time_ns as f64 * 1e-9, &des)
     }
 
     /// The ports (tests inspect fakes through it).
@@ -548,7 +663,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             let d = self.law.diagnostics();
             (d.desired.q, d.error, d.w_norm)
         } else {
-            let d = self.law.config().trajectory.eval(t);
+            let d = self.desired(s);
             let e: [f64; 6] = core::array::from_fn(|i| d.q[i] - s.q[i]);
             (d.q, e, self.law.diagnostics().w_norm)
         };
@@ -571,6 +686,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     pub fn cycle(&mut self, t_read_ns: u64, received: Option<PlantState>) -> Command {
         let v = self.safety.tick(t_read_ns, received.as_ref());
         let last = self.safety.last_state().copied();
+        self.poll_trajectories(last.as_ref());
         let mut reason = v.hold_reason;
         let mut cmd = self.hold_command();
         let mut ran = false;
@@ -581,7 +697,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     self.law.reset_history();
                 }
                 let t = s.sim_time_ns as f64 * 1e-9;
-                let c = self.law.update(&s, t);
+                let c = self.law_step(&s);
                 if c.is_finite() {
                     cmd = c;
                     ran = true;
@@ -669,6 +785,26 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         s.controller = self.controller_code;
         s.hold_reason = reason;
         s._pad = 0;
+        let f = &self.follower;
+        let tc = f.counters();
+        let now = s.sim_time_ns;
+        s.traj_active_seq = f.active_seq();
+        s.traj_time_left_ns = if f.active_seq() > 0 {
+            f.time_left_ns(now)
+        } else {
+            0
+        };
+        s.traj_accepted = tc.accepted;
+        s.traj_last_accepted_seq = tc.last_accepted_seq;
+        s.traj_last_refused_seq = tc.last_refused_seq;
+        s.traj_refused = tc.refused;
+        s.traj_last_refusal = tc.last_refusal;
+        s.reference = match self.reference {
+            Reference::Scenario => REFERENCE_SCENARIO,
+            Reference::Trajectory => REFERENCE_TRAJECTORY,
+        };
+        s.traj_pending = f.pending() as u32;
+        s._pad2 = 0;
     }
 
     fn publish_status(&mut self, now_ns: u64, reason: u32) {
@@ -841,6 +977,12 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             sim_time_s: [self.first_sim_s.unwrap_or(0.0), self.last_sim_s],
             wall_s: self.loop_end_ns.saturating_sub(self.loop_start_ns) as f64 * 1e-9,
             log_rows_overwritten: self.log.overwritten(),
+            reference: ReferenceSummary {
+                kind: self.reference.name(),
+                active_seq: self.follower.active_seq(),
+                pending: self.follower.pending(),
+                counters: *self.follower.counters(),
+            },
         }
     }
 }
