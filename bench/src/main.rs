@@ -16,6 +16,7 @@ mod cmd_bench;
 mod cmd_model;
 mod cmd_run;
 mod cmd_sim;
+mod cmd_trajectory;
 
 /// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
 #[derive(Debug, Parser)]
@@ -37,6 +38,8 @@ enum Command {
     Run(cmd_run::Args),
     /// Benchmark omm's timing against cyclictest and a raw iceoryx2 ping-pong; RESULTS.md, .hgrm, plots.
     Bench(cmd_bench::Args),
+    /// Command a running omm-controller --reference trajectory: send a waypoint file (CSV or TOML).
+    Trajectory(cmd_trajectory::Args),
 }
 
 fn main() -> Result<ExitCode, CliError> {
@@ -50,5 +53,6 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Run(args) => cmd_run::run(args),
         Command::Sim(args) => cmd_sim::run(args),
         Command::Bench(args) => cmd_bench::run(args),
+        Command::Trajectory(args) => cmd_trajectory::run(args),
     }
 }

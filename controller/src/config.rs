@@ -157,7 +157,10 @@ impl TrajectoryConfig {
                 if !(v.is_finite() && (-1e6..=1e6).contains(&v)) {
                     return Err(field_err(
                         &format!("trajectory.{name}[{i}]"),
-                        format!("({}) = {v} must be finite and in -1e6..=1e6 [m or rad]", AXES[i]),
+                        format!(
+                            "({}) = {v} must be finite and in -1e6..=1e6 [m or rad]",
+                            AXES[i]
+                        ),
                     ));
                 }
             }
@@ -174,14 +177,20 @@ impl TrajectoryConfig {
             if !(r.is_finite() && r > 0.0 && r <= 1e4) {
                 return Err(field_err(
                     &format!("trajectory.max_rate[{i}]"),
-                    format!("({}) = {r} must be finite and in (0, 1e4] [m/s or rad/s]", AXES[i]),
+                    format!(
+                        "({}) = {r} must be finite and in (0, 1e4] [m/s or rad/s]",
+                        AXES[i]
+                    ),
                 ));
             }
             let j = self.max_jump[i];
             if !(j.is_finite() && (0.0..=1e3).contains(&j)) {
                 return Err(field_err(
                     &format!("trajectory.max_jump[{i}]"),
-                    format!("({}) = {j} must be finite and in 0..=1e3 [m or rad]", AXES[i]),
+                    format!(
+                        "({}) = {j} must be finite and in 0..=1e3 [m or rad]",
+                        AXES[i]
+                    ),
                 ));
             }
         }

@@ -21,8 +21,8 @@
 //! over ≥ 20 000 cycles with IPC in `tests/tests/controller_process.rs`).
 
 use crate::alloc_count::{self, AllocStats};
-use crate::law::ArmLaw;
 use crate::config::Reference;
+use crate::law::ArmLaw;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use crate::trajectory::{Follower, TrajCounters, TrajLimits};
 use omm_shared::abi::{
@@ -30,10 +30,10 @@ use omm_shared::abi::{
     HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD, REFERENCE_SCENARIO, REFERENCE_TRAJECTORY,
     TRAJ_REFUSED_NOT_FOLLOWING,
 };
-use omm_shared::scenario::Desired;
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
 use omm_shared::scenario::ControllerKind;
+use omm_shared::scenario::Desired;
 use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
 use serde::Serialize;
 use std::time::Duration;

@@ -161,7 +161,8 @@ fn quintic(
     let h2 = h * h;
     let h3 = h2 * h;
     let c3 = (20.0 * dp - (8.0 * v1 + 12.0 * v0) * h - (3.0 * a0 - a1) * h2) / (2.0 * h3);
-    let c4 = (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h2) / (2.0 * h3 * h);
+    let c4 =
+        (-30.0 * dp + (14.0 * v1 + 16.0 * v0) * h + (3.0 * a0 - 2.0 * a1) * h2) / (2.0 * h3 * h);
     let c5 = (12.0 * dp - 6.0 * (v1 + v0) * h - (a0 - a1) * h2) / (2.0 * h3 * h2);
     let c2 = 0.5 * a0;
     let t = tau;
@@ -562,7 +563,12 @@ mod tests {
         let mut f = Follower::new(limits());
         f.hold_at(&q(0.1), 10 * S);
         assert_eq!(f.sample(11 * S).q, q(0.1));
-        let pts = [(S, q(1.0)), (2 * S, q(2.0)), (3 * S, q(1.5)), (4 * S, q(3.0))];
+        let pts = [
+            (S, q(1.0)),
+            (2 * S, q(2.0)),
+            (3 * S, q(1.5)),
+            (4 * S, q(3.0)),
+        ];
         f.offer(&msg(1, 12 * S, &pts), 11 * S).unwrap();
         f.advance(11 * S);
         assert_eq!(f.active_seq(), 0, "waits for its start");
@@ -642,12 +648,42 @@ mod tests {
         let good = [(S, q(0.5)), (2 * S, q(1.0))];
         let now = 10 * S;
         let cases: Vec<(Trajectory, u32)> = vec![
-            ({ let mut m = msg(1, 0, &good); m.n_points = 0; m }, TRAJ_REFUSED_N_POINTS),
-            ({ let mut m = msg(2, 0, &good); m.n_points = 65; m }, TRAJ_REFUSED_N_POINTS),
-            ({ let mut m = msg(3, 0, &good); m.q[1][4] = f64::NAN; m }, TRAJ_REFUSED_NON_FINITE),
-            (msg(4, 0, &[(2 * S, q(0.5)), (2 * S, q(1.0))]), TRAJ_REFUSED_TIMES),
-            (msg(5, 0, &[(S, q(0.5)), (2 * S, q(200.0))]), TRAJ_REFUSED_ENVELOPE),
-            (msg(6, 0, &[(S, q(0.5)), (S + MS, q(1.0))]), TRAJ_REFUSED_RATE),
+            (
+                {
+                    let mut m = msg(1, 0, &good);
+                    m.n_points = 0;
+                    m
+                },
+                TRAJ_REFUSED_N_POINTS,
+            ),
+            (
+                {
+                    let mut m = msg(2, 0, &good);
+                    m.n_points = 65;
+                    m
+                },
+                TRAJ_REFUSED_N_POINTS,
+            ),
+            (
+                {
+                    let mut m = msg(3, 0, &good);
+                    m.q[1][4] = f64::NAN;
+                    m
+                },
+                TRAJ_REFUSED_NON_FINITE,
+            ),
+            (
+                msg(4, 0, &[(2 * S, q(0.5)), (2 * S, q(1.0))]),
+                TRAJ_REFUSED_TIMES,
+            ),
+            (
+                msg(5, 0, &[(S, q(0.5)), (2 * S, q(200.0))]),
+                TRAJ_REFUSED_ENVELOPE,
+            ),
+            (
+                msg(6, 0, &[(S, q(0.5)), (S + MS, q(1.0))]),
+                TRAJ_REFUSED_RATE,
+            ),
             (msg(7, S, &good), TRAJ_REFUSED_PAST),
         ];
         for (m, r) in &cases {
@@ -655,8 +691,10 @@ mod tests {
             assert_eq!(f.counters().last_refused_seq, m.seq);
         }
         // Jump and splice-rate refusals happen at the splice.
-        f.offer(&msg(8, 0, &[(0, q(1.0)), (S, q(1.0))]), now).unwrap();
-        f.offer(&msg(9, now + S, &[(10 * MS, q(1.0))]), now).unwrap();
+        f.offer(&msg(8, 0, &[(0, q(1.0)), (S, q(1.0))]), now)
+            .unwrap();
+        f.offer(&msg(9, now + S, &[(10 * MS, q(1.0))]), now)
+            .unwrap();
         f.advance(now + S);
         let c = f.counters();
         assert_eq!(c.refused[(TRAJ_REFUSED_JUMP - 1) as usize], 1);
@@ -667,7 +705,8 @@ mod tests {
         assert_eq!(f.active_seq(), 0);
         assert_eq!(f.sample(now + 5 * S).q, [0.0; 6], "still holding");
         // Within max_jump a first point at t = 0 is taken as is.
-        f.offer(&msg(10, 0, &[(0, q(0.04)), (S, q(0.5))]), now + S).unwrap();
+        f.offer(&msg(10, 0, &[(0, q(0.04)), (S, q(0.5))]), now + S)
+            .unwrap();
         f.advance(now + S);
         assert_eq!(f.active_seq(), 10);
         assert_eq!(f.sample(now + S).q, q(0.04));

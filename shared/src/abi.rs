@@ -381,7 +381,9 @@ pub fn refusal_reason_name(code: u32) -> &'static str {
         TRAJ_REFUSED_ENVELOPE => "a position outside the configured envelope",
         TRAJ_REFUSED_RATE => "a rate above the configured limit",
         TRAJ_REFUSED_PAST => "every point is in the past",
-        TRAJ_REFUSED_JUMP => "the first point at time_from_start = 0 is farther than max_jump from the desired state",
+        TRAJ_REFUSED_JUMP => {
+            "the first point at time_from_start = 0 is farther than max_jump from the desired state"
+        }
         TRAJ_REFUSED_QUEUE_FULL => "16 accepted messages already wait for their start",
         TRAJ_REFUSED_NOT_FOLLOWING => "the controller follows its scenario (reference = scenario)",
         _ => "unknown reason",
