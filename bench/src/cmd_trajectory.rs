@@ -433,6 +433,13 @@ fn send(a: SendArgs) -> Result<ExitCode, CliError> {
     } else {
         st.sim_time_ns + (a.start_in * 1e9).round() as u64
     };
+    if t0_ns > 0 {
+        println!(
+            "omm trajectory send: {} point(s) in {} message(s), t = 0 at trajectory time {t0_ns} ns",
+            pts.len(),
+            parts.len()
+        );
+    }
     let origin = a.file.display().to_string();
     let mut last_end_ns = 0;
     for (k, &(base, first, end)) in parts.iter().enumerate() {

@@ -189,12 +189,20 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 /** `ControllerStatus.controller`: computed-torque baseline. */
 #define OMM_CONTROLLER_CTC UINT32_C(1)
 
+/** `ControllerStatus.reference`: the scenario's built-in trajectory. */
+#define OMM_REFERENCE_SCENARIO UINT32_C(0)
+/** `ControllerStatus.reference`: trajectories received on `omm/<robot>/trajectory`. */
+#define OMM_REFERENCE_TRAJECTORY UINT32_C(1)
+/** Number of refusal reasons (`ControllerStatus.traj_refused` length). */
+#define OMM_TRAJ_REFUSAL_REASONS 9u
+
 /** The ABI type name of `omm_ControllerStatus`, identical in every language binding. */
-#define OMM_CONTROLLER_STATUS_TYPE_NAME "omm::ControllerStatus.v1"
+#define OMM_CONTROLLER_STATUS_TYPE_NAME "omm::ControllerStatus.v2"
 
 /**
  * Low-rate status of the controller for monitors
- * (type name `omm::ControllerStatus.v1`, 192 bytes).
+ * (type name `omm::ControllerStatus.v2`, 320 bytes). Offsets 0..192 are those of
+ * `ControllerStatus.v1`; v2 adds the trajectory fields.
  *
  * | offset | field | type | meaning |
  * |---|---|---|---|
@@ -217,6 +225,16 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
  * | 180 | controller | u32 | 0 AHC, 1 CTC |
  * | 184 | hold_reason | u32 | `HOLD_*` bits of the last cycle, 0 in Run |
  * | 188 | _pad | u32 | 0 |
+ * | 192 | traj_active_seq | u64 | seq of the trajectory message in force, 0 = none |
+ * | 200 | traj_time_left_ns | u64 | trajectory time until its last point |
+ * | 208 | traj_accepted | u64 | trajectory messages accepted |
+ * | 216 | traj_last_accepted_seq | u64 | seq of the last accepted message, 0 = none |
+ * | 224 | traj_last_refused_seq | u64 | seq of the last refused message, 0 = none |
+ * | 232 | traj_refused | [u64; 9] | refused messages by reason (index `OMM_TRAJ_REFUSED_*` − 1) |
+ * | 304 | traj_last_refusal | u32 | `OMM_TRAJ_REFUSED_*` of the last refusal, 0 = none |
+ * | 308 | reference | u32 | `OMM_REFERENCE_SCENARIO` or `OMM_REFERENCE_TRAJECTORY` |
+ * | 312 | traj_pending | u32 | accepted messages waiting for their start |
+ * | 316 | _pad2 | u32 | 0 |
  */
 typedef struct omm_ControllerStatus {
     /** +1 per status sample, starts at 1. */
@@ -257,9 +275,29 @@ typedef struct omm_ControllerStatus {
     uint32_t hold_reason;
     /** Explicit padding, always 0. */
     uint32_t _pad;
+    /** Seq of the trajectory message in force, 0 = none. */
+    uint64_t traj_active_seq;
+    /** Trajectory time left until the last point of the message in force [ns]. */
+    uint64_t traj_time_left_ns;
+    /** Trajectory messages accepted. */
+    uint64_t traj_accepted;
+    /** Seq of the last accepted trajectory message, 0 = none. */
+    uint64_t traj_last_accepted_seq;
+    /** Seq of the last refused trajectory message, 0 = none. */
+    uint64_t traj_last_refused_seq;
+    /** Refused trajectory messages by reason (index `OMM_TRAJ_REFUSED_*` − 1). */
+    uint64_t traj_refused[OMM_TRAJ_REFUSAL_REASONS];
+    /** `OMM_TRAJ_REFUSED_*` code of the last refusal, 0 = none. */
+    uint32_t traj_last_refusal;
+    /** `OMM_REFERENCE_SCENARIO` or `OMM_REFERENCE_TRAJECTORY`. */
+    uint32_t reference;
+    /** Accepted messages waiting for their start time. */
+    uint32_t traj_pending;
+    /** Explicit padding, always 0. */
+    uint32_t _pad2;
 } omm_ControllerStatus;
 
-OMM_STATIC_ASSERT(sizeof(omm_ControllerStatus) == 192, "omm_ControllerStatus must be 192 bytes");
+OMM_STATIC_ASSERT(sizeof(omm_ControllerStatus) == 320, "omm_ControllerStatus must be 320 bytes");
 OMM_STATIC_ASSERT(OMM_ALIGNOF(omm_ControllerStatus) == 8,
                   "omm_ControllerStatus must be 8-byte aligned");
 OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, seq) == 0, "omm_ControllerStatus.seq");
@@ -289,6 +327,109 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, controller) == 180,
 OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, hold_reason) == 184,
                   "omm_ControllerStatus.hold_reason");
 OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad) == 188, "omm_ControllerStatus._pad");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_active_seq) == 192,
+                  "omm_ControllerStatus.traj_active_seq");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_time_left_ns) == 200,
+                  "omm_ControllerStatus.traj_time_left_ns");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_accepted) == 208,
+                  "omm_ControllerStatus.traj_accepted");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_last_accepted_seq) == 216,
+                  "omm_ControllerStatus.traj_last_accepted_seq");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_last_refused_seq) == 224,
+                  "omm_ControllerStatus.traj_last_refused_seq");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_refused) == 232,
+                  "omm_ControllerStatus.traj_refused");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_last_refusal) == 304,
+                  "omm_ControllerStatus.traj_last_refusal");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, reference) == 308,
+                  "omm_ControllerStatus.reference");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_pending) == 312,
+                  "omm_ControllerStatus.traj_pending");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad2) == 316,
+                  "omm_ControllerStatus._pad2");
+
+/* ------------------------------------------------------------------------ */
+/* Trajectory                                                                */
+/* ------------------------------------------------------------------------ */
+
+/** Points in one `Trajectory` message. */
+#define OMM_TRAJ_MAX_POINTS 64u
+/** `Trajectory.flags` bit 0: `qd` given (else the controller derives the rates). */
+#define OMM_TRAJ_FLAG_QD (UINT32_C(1) << 0)
+/** `Trajectory.flags` bit 1: `qdd` given (else the controller derives the accelerations). */
+#define OMM_TRAJ_FLAG_QDD (UINT32_C(1) << 1)
+/** Refusal reason: `n_points` outside 1..=64, or unknown `flags` bits. */
+#define OMM_TRAJ_REFUSED_N_POINTS UINT32_C(1)
+/** Refusal reason: a non-finite value among the points in use. */
+#define OMM_TRAJ_REFUSED_NON_FINITE UINT32_C(2)
+/** Refusal reason: `time_from_start_ns` not strictly increasing. */
+#define OMM_TRAJ_REFUSED_TIMES UINT32_C(3)
+/** Refusal reason: a position outside the configured envelope. */
+#define OMM_TRAJ_REFUSED_ENVELOPE UINT32_C(4)
+/** Refusal reason: an implied or given rate above the configured limit. */
+#define OMM_TRAJ_REFUSED_RATE UINT32_C(5)
+/** Refusal reason: every point lies in the past. */
+#define OMM_TRAJ_REFUSED_PAST UINT32_C(6)
+/** Refusal reason: a first point at `time_from_start = 0` farther than `max_jump` from the desired state. */
+#define OMM_TRAJ_REFUSED_JUMP UINT32_C(7)
+/** Refusal reason: 16 accepted messages already wait for their start. */
+#define OMM_TRAJ_REFUSED_QUEUE_FULL UINT32_C(8)
+/** Refusal reason: the controller follows its scenario (`reference = "scenario"`). */
+#define OMM_TRAJ_REFUSED_NOT_FOLLOWING UINT32_C(9)
+
+/** The ABI type name of `omm_Trajectory`, identical in every language binding. */
+#define OMM_TRAJECTORY_TYPE_NAME "omm::Trajectory.v1"
+
+/**
+ * The desired motion, joint-trajectory-controller style
+ * (type name `omm::Trajectory.v1`, 9 760 bytes).
+ *
+ * | offset | field | type |
+ * |---|---|---|
+ * | 0 | seq | u64 |
+ * | 8 | stamp_ns | u64 |
+ * | 16 | start_time_ns | u64 |
+ * | 24 | n_points | u32 |
+ * | 28 | flags | u32 |
+ * | 32 | time_from_start_ns | [u64; 64] |
+ * | 544 | q | [[f64; 6]; 64] |
+ * | 3616 | qd | [[f64; 6]; 64] |
+ * | 6688 | qdd | [[f64; 6]; 64] |
+ */
+typedef struct omm_Trajectory {
+    /** +1 per message, starts at 1. */
+    uint64_t seq;
+    /** `CLOCK_MONOTONIC` [ns] when published. */
+    uint64_t stamp_ns;
+    /** Trajectory time [ns] (the `PlantState.sim_time_ns` base) of `time_from_start = 0`;
+     *  0 = the `sim_time_ns` of the first state the controller handles after receipt. */
+    uint64_t start_time_ns;
+    /** Points in use, 1..=64. */
+    uint32_t n_points;
+    /** `OMM_TRAJ_FLAG_QD`, `OMM_TRAJ_FLAG_QDD`. */
+    uint32_t flags;
+    /** Time of each point after `start_time_ns` [ns], strictly increasing. */
+    uint64_t time_from_start_ns[OMM_TRAJ_MAX_POINTS];
+    /** Waypoints x, y [m], θb, θ1, θ2, θ3 [rad]. */
+    double q[OMM_TRAJ_MAX_POINTS][6];
+    /** Their rates (if `OMM_TRAJ_FLAG_QD`). */
+    double qd[OMM_TRAJ_MAX_POINTS][6];
+    /** Their accelerations (if `OMM_TRAJ_FLAG_QDD`). */
+    double qdd[OMM_TRAJ_MAX_POINTS][6];
+} omm_Trajectory;
+
+OMM_STATIC_ASSERT(sizeof(omm_Trajectory) == 9760, "omm_Trajectory must be 9760 bytes");
+OMM_STATIC_ASSERT(OMM_ALIGNOF(omm_Trajectory) == 8, "omm_Trajectory must be 8-byte aligned");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, seq) == 0, "omm_Trajectory.seq");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, stamp_ns) == 8, "omm_Trajectory.stamp_ns");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, start_time_ns) == 16, "omm_Trajectory.start_time_ns");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, n_points) == 24, "omm_Trajectory.n_points");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, flags) == 28, "omm_Trajectory.flags");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, time_from_start_ns) == 32,
+                  "omm_Trajectory.time_from_start_ns");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, q) == 544, "omm_Trajectory.q");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, qd) == 3616, "omm_Trajectory.qd");
+OMM_STATIC_ASSERT(offsetof(omm_Trajectory, qdd) == 6688, "omm_Trajectory.qdd");
 
 /* ------------------------------------------------------------------------ */
 /* Service names                                                             */
@@ -311,6 +452,11 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad) == 188, "omm_ControllerSt
  *  printf format with the robot name as the only `%s`. */
 #define OMM_STATUS_SERVICE_FMT "omm/%s/status"
 
+/** `omm/<robot>/trajectory`: `Trajectory` publish-subscribe (max_publishers = 1, history 0,
+ *  subscriber buffer 16) and its event service.
+ *  printf format with the robot name as the only `%s`. */
+#define OMM_TRAJECTORY_SERVICE_FMT "omm/%s/trajectory"
+
 /** `omm/<robot>/state` for a robot name given as a string literal,
  *  e.g. `OMM_STATE_SERVICE(OMM_DEFAULT_ROBOT)` is `"omm/robot0/state"`. */
 #define OMM_STATE_SERVICE(robot_literal) "omm/" robot_literal "/state"
@@ -318,6 +464,8 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad) == 188, "omm_ControllerSt
 #define OMM_COMMAND_SERVICE(robot_literal) "omm/" robot_literal "/command"
 /** `omm/<robot>/status` for a robot name given as a string literal. */
 #define OMM_STATUS_SERVICE(robot_literal) "omm/" robot_literal "/status"
+/** `omm/<robot>/trajectory` for a robot name given as a string literal. */
+#define OMM_TRAJECTORY_SERVICE(robot_literal) "omm/" robot_literal "/trajectory"
 
 /* ------------------------------------------------------------------------ */
 /* QoS shared by all omm services (DESIGN.md section 2)                      */
@@ -335,3 +483,10 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad) == 188, "omm_ControllerSt
 #define OMM_QOS_COMMAND_MAX_PUBLISHERS 1u
 /** Maximum publishers on the state and status services. */
 #define OMM_QOS_MAX_PUBLISHERS 2u
+/** Maximum publishers on the trajectory service: one sender at a time. */
+#define OMM_QOS_TRAJECTORY_MAX_PUBLISHERS 1u
+/** History of the trajectory service: 0, so a restarted controller never replays an old
+ *  trajectory. */
+#define OMM_QOS_TRAJECTORY_HISTORY_SIZE 0u
+/** Subscriber buffer of the trajectory service: a burst of 16 messages is seen whole. */
+#define OMM_QOS_TRAJECTORY_SUBSCRIBER_BUFFER 16u

@@ -1,4 +1,4 @@
-"""ABI v1 of omm for Python: the fixed-layout samples exchanged over iceoryx2.
+"""The ABI of omm for Python: the fixed-layout samples exchanged over iceoryx2.
 
 This module mirrors ``shared/src/abi.rs`` (DESIGN.md section 2) field for
 field: same order, same types, same explicit padding. ``tests/tests/abi_bindings.rs``
@@ -53,6 +53,27 @@ __all__ = [
     "HOLD_SHUTDOWN",
     "CONTROLLER_AHC",
     "CONTROLLER_CTC",
+    "REFERENCE_SCENARIO",
+    "REFERENCE_TRAJECTORY",
+    "Trajectory",
+    "TRAJ_MAX_POINTS",
+    "TRAJ_FLAG_QD",
+    "TRAJ_FLAG_QDD",
+    "TRAJ_REFUSED_N_POINTS",
+    "TRAJ_REFUSED_NON_FINITE",
+    "TRAJ_REFUSED_TIMES",
+    "TRAJ_REFUSED_ENVELOPE",
+    "TRAJ_REFUSED_RATE",
+    "TRAJ_REFUSED_PAST",
+    "TRAJ_REFUSED_JUMP",
+    "TRAJ_REFUSED_QUEUE_FULL",
+    "TRAJ_REFUSED_NOT_FOLLOWING",
+    "TRAJ_REFUSAL_REASONS",
+    "refusal_reason_name",
+    "trajectory_service",
+    "QOS_TRAJECTORY_MAX_PUBLISHERS",
+    "QOS_TRAJECTORY_HISTORY_SIZE",
+    "QOS_TRAJECTORY_SUBSCRIBER_BUFFER",
     "DEFAULT_ROBOT",
     "MAX_ROBOT_NAME_LEN",
     "validate_robot_name",
@@ -225,55 +246,53 @@ CONTROLLER_AHC = 0
 CONTROLLER_CTC = 1
 
 
+#: ``ControllerStatus.reference``: the scenario's built-in trajectory.
+REFERENCE_SCENARIO = 0
+#: ``ControllerStatus.reference``: trajectories received on ``omm/<robot>/trajectory``.
+REFERENCE_TRAJECTORY = 1
+
+#: Number of refusal reasons (``ControllerStatus.traj_refused`` length).
+TRAJ_REFUSAL_REASONS = 9
+
+
 class ControllerStatus(ctypes.Structure):
     """Low-rate status of the controller for monitors
-    (type name ``omm::ControllerStatus.v1``, 192 bytes).
+    (type name ``omm::ControllerStatus.v2``, 320 bytes). Offsets 0..192 are
+    those of ``ControllerStatus.v1``; v2 adds the trajectory fields.
 
-    ====== =================== ======== ==========================================
-    offset field               type     meaning
-    ====== =================== ======== ==========================================
-    0      seq                 u64      +1 per status sample, starts at 1
-    8      stamp_ns            u64      ``CLOCK_MONOTONIC`` when published
-    16     state_seq           u64      seq of the last state used
-    24     sim_time_ns         u64      ``sim_time_ns`` of that state
-    32     cycles              u64      loop cycles since start
-    40     overruns            u64      missed periods (skipped, never caught up)
-    48     hold_cycles         u64      cycles that published ``Hold``
-    56     seq_gaps            u64      states skipped because newest wins
-    64     faults              u64      transitions from Run to Hold
-    72     error               [f64; 6] ``q_d − q`` at the last Run cycle
-    120    rho_hat             [f64; 3] RBFNN output ``ρ̂ = Ŵφ`` [rad/s²] (0 for CTC)
-    144    w_norm              f64      Frobenius norm of ``Ŵ``
-    152    compute_ns_last     u64      compute time of the last cycle
-    160    compute_ns_max      u64      largest compute time so far
-    168    wake_latency_ns_max u64      largest wake-up latency so far
-    176    mode                u32      mode of the last command (0 Run, 1 Hold)
-    180    controller          u32      0 AHC, 1 CTC
-    184    hold_reason         u32      ``HOLD_*`` bits of the last cycle, 0 in Run
-    188    _pad                u32      0
-    ====== =================== ======== ==========================================
-
-    Fields:
-
-    * ``seq``: +1 per status sample, starts at 1.
-    * ``stamp_ns``: ``CLOCK_MONOTONIC`` [ns] when published.
-    * ``state_seq``: seq of the last state used.
-    * ``sim_time_ns``: ``sim_time_ns`` of that state.
-    * ``cycles``: loop cycles since start.
-    * ``overruns``: missed periods.
-    * ``hold_cycles``: cycles that published ``Hold``.
-    * ``seq_gaps``: states skipped because newest wins.
-    * ``faults``: transitions from Run to Hold.
-    * ``error``: ``q_d − q`` at the last Run cycle.
-    * ``rho_hat``: RBFNN output ``ρ̂`` (0 for CTC).
-    * ``w_norm``: Frobenius norm of ``Ŵ``.
-    * ``compute_ns_last``: compute time of the last cycle [ns].
-    * ``compute_ns_max``: largest compute time so far [ns].
-    * ``wake_latency_ns_max``: largest wake-up latency so far [ns].
-    * ``mode``: mode of the last command.
-    * ``controller``: ``CONTROLLER_AHC`` or ``CONTROLLER_CTC``.
-    * ``hold_reason``: ``HOLD_*`` bits of the last cycle, 0 in Run.
-    * ``_pad``: explicit padding, always 0.
+    ====== ====================== ========= ==========================================
+    offset field                  type      meaning
+    ====== ====================== ========= ==========================================
+    0      seq                    u64       +1 per status sample, starts at 1
+    8      stamp_ns               u64       ``CLOCK_MONOTONIC`` when published
+    16     state_seq              u64       seq of the last state used
+    24     sim_time_ns            u64       ``sim_time_ns`` of that state (trajectory time)
+    32     cycles                 u64       loop cycles since start
+    40     overruns               u64       missed periods (skipped, never caught up)
+    48     hold_cycles            u64       cycles that published ``Hold``
+    56     seq_gaps               u64       states skipped because newest wins
+    64     faults                 u64       transitions from Run to Hold
+    72     error                  [f64; 6]  ``q_d − q`` at the last Run cycle
+    120    rho_hat                [f64; 3]  RBFNN output ``ρ̂ = Ŵφ`` [rad/s²] (0 for CTC)
+    144    w_norm                 f64       Frobenius norm of ``Ŵ``
+    152    compute_ns_last        u64       compute time of the last cycle
+    160    compute_ns_max         u64       largest compute time so far
+    168    wake_latency_ns_max    u64       largest wake-up latency so far
+    176    mode                   u32       mode of the last command (0 Run, 1 Hold)
+    180    controller             u32       0 AHC, 1 CTC
+    184    hold_reason            u32       ``HOLD_*`` bits of the last cycle, 0 in Run
+    188    _pad                   u32       0
+    192    traj_active_seq        u64       seq of the trajectory message in force, 0 = none
+    200    traj_time_left_ns      u64       trajectory time until its last point
+    208    traj_accepted          u64       trajectory messages accepted
+    216    traj_last_accepted_seq u64       seq of the last accepted message, 0 = none
+    224    traj_last_refused_seq  u64       seq of the last refused message, 0 = none
+    232    traj_refused           [u64; 9]  refused messages by reason (index ``TRAJ_REFUSED_* − 1``)
+    304    traj_last_refusal      u32       ``TRAJ_REFUSED_*`` of the last refusal, 0 = none
+    308    reference              u32       ``REFERENCE_SCENARIO`` or ``REFERENCE_TRAJECTORY``
+    312    traj_pending           u32       accepted messages waiting for their start
+    316    _pad2                  u32       0
+    ====== ====================== ========= ==========================================
     """
 
     _fields_ = [
@@ -296,12 +315,107 @@ class ControllerStatus(ctypes.Structure):
         ("controller", _u32),
         ("hold_reason", _u32),
         ("_pad", _u32),
+        ("traj_active_seq", _u64),
+        ("traj_time_left_ns", _u64),
+        ("traj_accepted", _u64),
+        ("traj_last_accepted_seq", _u64),
+        ("traj_last_refused_seq", _u64),
+        ("traj_refused", _u64 * TRAJ_REFUSAL_REASONS),
+        ("traj_last_refusal", _u32),
+        ("reference", _u32),
+        ("traj_pending", _u32),
+        ("_pad2", _u32),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The ABI type name iceoryx2 matches against the Rust ``#[type_name]``."""
-        return "omm::ControllerStatus.v1"
+        return "omm::ControllerStatus.v2"
+
+
+# ---------------------------------------------------------------------------
+# Trajectory
+# ---------------------------------------------------------------------------
+
+#: Points in one ``Trajectory`` message.
+TRAJ_MAX_POINTS = 64
+#: ``Trajectory.flags`` bit 0: ``qd`` given (else the controller derives the rates).
+TRAJ_FLAG_QD = 1 << 0
+#: ``Trajectory.flags`` bit 1: ``qdd`` given (else the controller derives the accelerations).
+TRAJ_FLAG_QDD = 1 << 1
+
+#: Refusal reason: ``n_points`` outside ``1..=64``, or unknown ``flags`` bits.
+TRAJ_REFUSED_N_POINTS = 1
+#: Refusal reason: a non-finite value among the points in use.
+TRAJ_REFUSED_NON_FINITE = 2
+#: Refusal reason: ``time_from_start_ns`` not strictly increasing.
+TRAJ_REFUSED_TIMES = 3
+#: Refusal reason: a position outside the configured envelope.
+TRAJ_REFUSED_ENVELOPE = 4
+#: Refusal reason: an implied or given rate above the configured limit.
+TRAJ_REFUSED_RATE = 5
+#: Refusal reason: every point lies in the past.
+TRAJ_REFUSED_PAST = 6
+#: Refusal reason: a first point at ``time_from_start = 0`` farther than ``max_jump`` from the desired state.
+TRAJ_REFUSED_JUMP = 7
+#: Refusal reason: 16 accepted messages already wait for their start.
+TRAJ_REFUSED_QUEUE_FULL = 8
+#: Refusal reason: the controller follows its scenario (``reference = "scenario"``).
+TRAJ_REFUSED_NOT_FOLLOWING = 9
+
+_REFUSALS = {
+    TRAJ_REFUSED_N_POINTS: "n_points out of 1..=64 (or unknown flag bits)",
+    TRAJ_REFUSED_NON_FINITE: "a non-finite value",
+    TRAJ_REFUSED_TIMES: "time_from_start_ns not strictly increasing",
+    TRAJ_REFUSED_ENVELOPE: "a position outside the configured envelope",
+    TRAJ_REFUSED_RATE: "a rate above the configured limit",
+    TRAJ_REFUSED_PAST: "every point is in the past",
+    TRAJ_REFUSED_JUMP: "the first point at time_from_start = 0 is farther than max_jump from the desired state",
+    TRAJ_REFUSED_QUEUE_FULL: "16 accepted messages already wait for their start",
+    TRAJ_REFUSED_NOT_FOLLOWING: "the controller follows its scenario (reference = scenario)",
+}
+
+
+def refusal_reason_name(code: int) -> str:
+    """A short description of a ``TRAJ_REFUSED_*`` code (the Rust text)."""
+    return _REFUSALS.get(code, "unknown reason")
+
+
+class Trajectory(ctypes.Structure):
+    """The desired motion, joint-trajectory-controller style
+    (type name ``omm::Trajectory.v1``, 9 760 bytes).
+
+    ====== ================== ============== ==========================================
+    offset field              type           meaning
+    ====== ================== ============== ==========================================
+    0      seq                u64            +1 per message, starts at 1
+    8      stamp_ns           u64            ``CLOCK_MONOTONIC`` when published
+    16     start_time_ns      u64            trajectory time (``PlantState.sim_time_ns`` base) of ``time_from_start = 0``; 0 = the first state handled after receipt
+    24     n_points           u32            1..=64
+    28     flags              u32            bit 0 ``qd`` given, bit 1 ``qdd`` given
+    32     time_from_start_ns [u64; 64]      strictly increasing over the first ``n_points``
+    544    q                  [[f64; 6]; 64] waypoints x, y [m], θb, θ1, θ2, θ3 [rad]
+    3616   qd                 [[f64; 6]; 64] their rates (if bit 0)
+    6688   qdd                [[f64; 6]; 64] their accelerations (if bit 1)
+    ====== ================== ============== ==========================================
+    """
+
+    _fields_ = [
+        ("seq", _u64),
+        ("stamp_ns", _u64),
+        ("start_time_ns", _u64),
+        ("n_points", _u32),
+        ("flags", _u32),
+        ("time_from_start_ns", _u64 * TRAJ_MAX_POINTS),
+        ("q", _f64 * 6 * TRAJ_MAX_POINTS),
+        ("qd", _f64 * 6 * TRAJ_MAX_POINTS),
+        ("qdd", _f64 * 6 * TRAJ_MAX_POINTS),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        """The ABI type name iceoryx2 matches against the Rust ``#[type_name]``."""
+        return "omm::Trajectory.v1"
 
 
 # ---------------------------------------------------------------------------
@@ -348,6 +462,12 @@ def status_service(robot: str) -> str:
     return f"omm/{robot}/status"
 
 
+def trajectory_service(robot: str) -> str:
+    """``omm/<robot>/trajectory``: ``Trajectory`` publish-subscribe (max_publishers = 1,
+    history 0, subscriber buffer 16) and its event service."""
+    return f"omm/{robot}/trajectory"
+
+
 # ---------------------------------------------------------------------------
 # QoS shared by all omm services (DESIGN.md section 2)
 # ---------------------------------------------------------------------------
@@ -364,3 +484,9 @@ QOS_MAX_NODES = 16
 QOS_COMMAND_MAX_PUBLISHERS = 1
 #: Maximum publishers on the state and status services.
 QOS_MAX_PUBLISHERS = 2
+#: Maximum publishers on the trajectory service: one sender at a time.
+QOS_TRAJECTORY_MAX_PUBLISHERS = 1
+#: History of the trajectory service: 0, so a restarted controller never replays an old trajectory.
+QOS_TRAJECTORY_HISTORY_SIZE = 0
+#: Subscriber buffer of the trajectory service: a burst of 16 messages is seen whole.
+QOS_TRAJECTORY_SUBSCRIBER_BUFFER = 16

@@ -31,7 +31,7 @@ use std::mem::{align_of, offset_of, size_of};
 use std::path::{Path, PathBuf};
 use std::process::{Command as Process, Output};
 
-use omm_shared::abi::{self, qos, Command, ControllerStatus, PlantState};
+use omm_shared::abi::{self, qos, Command, ControllerStatus, PlantState, Trajectory};
 
 // ---------------------------------------------------------------------------
 // The one table of the ABI as Rust defines it
@@ -134,6 +134,27 @@ fn abi_structs() -> Vec<AbiStruct> {
             controller: u32,
             hold_reason: u32,
             _pad: u32,
+            traj_active_seq: u64,
+            traj_time_left_ns: u64,
+            traj_accepted: u64,
+            traj_last_accepted_seq: u64,
+            traj_last_refused_seq: u64,
+            traj_refused: [u64; 9],
+            traj_last_refusal: u32,
+            reference: u32,
+            traj_pending: u32,
+            _pad2: u32,
+        }),
+        abi_struct!(Trajectory, "omm_Trajectory", "OMM_TRAJECTORY_TYPE_NAME", {
+            seq: u64,
+            stamp_ns: u64,
+            start_time_ns: u64,
+            n_points: u32,
+            flags: u32,
+            time_from_start_ns: [u64; 64],
+            q: [[f64; 6]; 64],
+            qd: [[f64; 6]; 64],
+            qdd: [[f64; 6]; 64],
         }),
     ]
 }
@@ -166,13 +187,31 @@ fn abi_constants() -> Vec<(&'static str, u64)> {
         HOLD_SHUTDOWN,
         CONTROLLER_AHC,
         CONTROLLER_CTC,
+        REFERENCE_SCENARIO,
+        REFERENCE_TRAJECTORY,
+        TRAJ_MAX_POINTS,
+        TRAJ_FLAG_QD,
+        TRAJ_FLAG_QDD,
+        TRAJ_REFUSED_N_POINTS,
+        TRAJ_REFUSED_NON_FINITE,
+        TRAJ_REFUSED_TIMES,
+        TRAJ_REFUSED_ENVELOPE,
+        TRAJ_REFUSED_RATE,
+        TRAJ_REFUSED_PAST,
+        TRAJ_REFUSED_JUMP,
+        TRAJ_REFUSED_QUEUE_FULL,
+        TRAJ_REFUSED_NOT_FOLLOWING,
+        TRAJ_REFUSAL_REASONS,
         MAX_ROBOT_NAME_LEN;
         qos: HISTORY_SIZE,
         SUBSCRIBER_BUFFER,
         MAX_SUBSCRIBERS,
         MAX_NODES,
         COMMAND_MAX_PUBLISHERS,
-        MAX_PUBLISHERS
+        MAX_PUBLISHERS,
+        TRAJECTORY_MAX_PUBLISHERS,
+        TRAJECTORY_HISTORY_SIZE,
+        TRAJECTORY_SUBSCRIBER_BUFFER
     )
 }
 
@@ -182,10 +221,11 @@ const ABI_STRINGS: [(&str, &str); 1] = [("DEFAULT_ROBOT", abi::DEFAULT_ROBOT)];
 /// Service-name builders: `<name>_service` in Rust and Python,
 /// `OMM_<NAME>_SERVICE_FMT` (printf) and `OMM_<NAME>_SERVICE(literal)` in C.
 type ServiceFn = fn(&str) -> String;
-const SERVICES: [(&str, ServiceFn); 3] = [
+const SERVICES: [(&str, ServiceFn); 4] = [
     ("state", abi::state_service),
     ("command", abi::command_service),
     ("status", abi::status_service),
+    ("trajectory", abi::trajectory_service),
 ];
 
 /// Robot names the service builders are evaluated with.
@@ -203,12 +243,17 @@ fn robot_names_to_validate() -> Vec<String> {
 }
 
 /// Public items of abi.rs this test knows it compares (besides the tables).
-const KNOWN_FUNCTIONS: [&str; 4] = [
+const KNOWN_FUNCTIONS: [&str; 6] = [
     "validate_robot_name",
     "state_service",
     "command_service",
     "status_service",
+    "trajectory_service",
+    "refusal_reason_name",
 ];
+
+/// Codes run through `refusal_reason_name` in Rust and Python (0 and 10 are unknown).
+const REFUSAL_CODES: [u32; 11] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10];
 
 // ---------------------------------------------------------------------------
 // What a language reports
@@ -295,6 +340,12 @@ impl Report {
             }
         }
         if with_robot_validation {
+            for code in REFUSAL_CODES {
+                r.strings.insert(
+                    format!("refusal_reason_name({code})"),
+                    abi::refusal_reason_name(code).into(),
+                );
+            }
             for (i, name) in robot_names_to_validate().iter().enumerate() {
                 let verdict = match abi::validate_robot_name(name) {
                     Ok(()) => "ok",
@@ -464,6 +515,7 @@ fn c_program() -> String {
     X(float, "f32") X(double, "f64")
 
 #ifdef __cplusplus
+#include <type_traits>
 template <typename T> struct Kind {
     static const char *name() { return "?"; }
     enum { is_array = 0 };
@@ -484,6 +536,7 @@ template <typename T, size_t N> struct Kind<T[N]> {
 #define FIELD_KIND(S, f) (Kind<decltype(((S *)0)->f)>::name())
 #define FIELD_IS_ARRAY(S, f) ((int)Kind<decltype(((S *)0)->f)>::is_array)
 #define FIELD_ELEM(S, f) (Kind<decltype(((S *)0)->f)>::elem())
+#define FIELD_KIND2(S, f) (Kind<std::remove_reference<decltype(((S *)0)->f[0][0])>::type>::name())
 #else
 /* Arrays decay to pointers in a _Generic controlling expression. */
 #define OMM_TEST_NAME_CASE(T, N) T: N, T *: N,
@@ -493,6 +546,8 @@ template <typename T, size_t N> struct Kind<T[N]> {
 #define FIELD_IS_ARRAY(S, f) _Generic((&((S *)0)->f), OMM_TEST_TYPES(OMM_TEST_PTR_CASE) default: 1)
 #define FIELD_ELEM(S, f) \
     _Generic((((S *)0)->f), OMM_TEST_TYPES(OMM_TEST_SIZE_CASE) default: (size_t)1)
+#define FIELD_KIND2(S, f) \
+    _Generic((((S *)0)->f[0][0]), OMM_TEST_TYPES(OMM_TEST_NAME_CASE) default: "?")
 #endif
 
 static void field(const char *s, const char *f, size_t offset, size_t size, const char *kind,
@@ -507,6 +562,13 @@ static void field(const char *s, const char *f, size_t offset, size_t size, cons
 #define FIELD(name, S, f) \
     field(name, #f, offsetof(S, f), sizeof(((S *)0)->f), FIELD_KIND(S, f), FIELD_IS_ARRAY(S, f), \
           FIELD_ELEM(S, f))
+
+/* A two-dimensional array field `T f[N][M]`, reported as `[[T; M]; N]`. */
+#define FIELD2(name, S, f) \
+    printf("field\t%s\t%s\t%zu\t%zu\t[[%s; %zu]; %zu]\n", name, #f, offsetof(S, f), \
+           sizeof(((S *)0)->f), FIELD_KIND2(S, f), \
+           sizeof(((S *)0)->f[0]) / sizeof(((S *)0)->f[0][0]), \
+           sizeof(((S *)0)->f) / sizeof(((S *)0)->f[0]))
 
 static void service(const char *key, const char *from_fmt, const char *from_literal,
                     const char *literal_macro) {
@@ -530,7 +592,12 @@ int main(void) {
         )
         .unwrap();
         for f in &s.fields {
-            writeln!(c, "    FIELD(\"{n}\", {c_name}, {});", f.name).unwrap();
+            let m = if f.ty.starts_with("[[") {
+                "FIELD2"
+            } else {
+                "FIELD"
+            };
+            writeln!(c, "    {m}(\"{n}\", {c_name}, {});", f.name).unwrap();
         }
         writeln!(
             c,
@@ -777,6 +844,9 @@ for robot in args["service_robots"]:
     for svc in args["services"]:
         emit("str", f"{svc}_service({robot})", getattr(m, f"{svc}_service")(robot))
 
+for code in args["refusal_codes"]:
+    emit("str", f"refusal_reason_name({code})", m.refusal_reason_name(code))
+
 for i, name in enumerate(args["validate"]):
     try:
         m.validate_robot_name(name)
@@ -794,6 +864,7 @@ fn python_module_matches_rust() {
         "service_robots": SERVICE_ROBOTS,
         "services": SERVICES.iter().map(|(s, _)| *s).collect::<Vec<_>>(),
         "validate": robot_names_to_validate(),
+        "refusal_codes": REFUSAL_CODES,
     })
     .to_string();
     let dir = python_dir();
