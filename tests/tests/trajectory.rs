@@ -445,3 +445,82 @@ fn a_controller_following_its_scenario_refuses_and_the_sender_says_why() {
     );
     let _ = finish(plant, ctl, &out);
 }
+
+/// The venv's python with `iceoryx2==0.9.3` (`.ci/python-venv.sh`, which
+/// reuses a good venv without network access); `OMM_PYTHON` overrides it.
+/// Fails (never skips) when it cannot be made.
+fn python() -> PathBuf {
+    if let Some(p) = std::env::var_os("OMM_PYTHON") {
+        return PathBuf::from(p);
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let target = omm_tests::bin_path("omm-controller")
+        .parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .to_path_buf();
+    let venv = target.join("python-venv");
+    let out = std::process::Command::new("bash")
+        .arg(root.join(".ci").join("python-venv.sh"))
+        .arg(&venv)
+        .output()
+        .expect("bash .ci/python-venv.sh");
+    assert!(
+        out.status.success(),
+        "the Python sender test needs a venv with iceoryx2==0.9.3 (.ci/python-venv.sh):\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    venv.join("bin").join("python")
+}
+
+#[test]
+fn the_python_sender_streams_a_long_trajectory_to_the_controller() {
+    let py = python(); // before any timed process starts
+    let iso = Isolation::new("py");
+    let out = temp_dir("traj-py");
+    let (plant, ctl) = start_pair(&iso, &out, "ahc", 120.0);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("..")
+        .join("examples")
+        .join("trajectory")
+        .join("circle.py");
+    let o = std::process::Command::new(&py)
+        .arg(&script)
+        .args(["--robot", &iso.robot, "--start-in", "1"])
+        .env(ipc::PREFIX_ENV, &iso.prefix)
+        .output()
+        .expect("python circle.py");
+    let stdout = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let t0 = t0_ns(&stdout) / MS;
+    let summary = finish(plant, ctl, &out);
+    // 200 points: 4 messages (64 + 64 + 64 + 11), all accepted, none refused.
+    assert_eq!(
+        summary["reference"]["accepted"], 4,
+        "{}",
+        summary["reference"]
+    );
+    assert_eq!(summary["reference"]["active_seq"], 4);
+    let refused: u64 = summary["reference"]["refused"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(refused, 0);
+    // The first point (t = 1 s, the initial pose) and the last
+    // (t = 21 s, back at the start of the circle) are passed.
+    let r = rows(&ctl_dir_of(&out));
+    let last = r
+        .iter()
+        .find(|x| x.0 == t0 + 21_000)
+        .expect("row at the end");
+    let q0 = [2.0, 2.0, 0.5, 1.0, 1.0, 1.0];
+    for i in 0..6 {
+        assert!((last.2[i] - q0[i]).abs() < 1e-9, "end: {:?}", last.2);
+    }
+}
