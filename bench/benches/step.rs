@@ -43,6 +43,58 @@ fn controller_step(c: &mut Criterion) {
     g.finish();
 }
 
+/// The AHC step with its desired state from the trajectory follower (a
+/// 64-point message, spliced in, sampled each step) against the step with
+/// the scenario's built-in sinusoid, in the same run.
+fn reference_step(c: &mut Criterion) {
+    use omm_controller::trajectory::{Follower, TrajLimits};
+    use omm_shared::abi::Trajectory;
+    let mut g = c.benchmark_group("ahc_step_reference");
+    let (mut law, mut st) = setup(ControllerKind::Ahc, 7);
+    let mut t = st.sim_time_ns as f64 * 1e-9;
+    g.bench_function("sinusoid", |b| {
+        b.iter(|| {
+            t += 1e-3;
+            st.seq += 1;
+            black_box(law.update(black_box(&st), t))
+        })
+    });
+    let (mut law, mut st) = setup(ControllerKind::Ahc, 7);
+    let mut f = Follower::new(TrajLimits {
+        position_min: [-100.0; 6],
+        position_max: [100.0; 6],
+        max_rate: [5.0; 6],
+        max_jump: [0.05; 6],
+    });
+    let t0 = st.sim_time_ns;
+    f.hold_at(&st.q, t0);
+    let mut m = Trajectory::zeroed();
+    m.seq = 1;
+    m.start_time_ns = t0;
+    m.n_points = 64;
+    for k in 0..64 {
+        // 64 points, 1 s apart: the bench stays inside the message.
+        m.time_from_start_ns[k] = (k as u64 + 1) * 1_000_000_000;
+        m.q[k] = st.q.map(|x| x + 0.3 * ((k as f64) * 0.4).sin());
+    }
+    f.offer(&m, t0).unwrap();
+    f.advance(t0);
+    let mut now = t0;
+    g.bench_function("trajectory", |b| {
+        b.iter(|| {
+            now += 1_000_000;
+            if now >= t0 + 63_000_000_000 {
+                now = t0 + 1_000_000; // stay inside the message, off the hold
+            }
+            st.seq += 1;
+            f.advance(now);
+            let des = f.sample(now);
+            black_box(law.update_with(black_box(&st), now as f64 * 1e-9, &des))
+        })
+    });
+    g.finish();
+}
+
 fn rbf_scaling(c: &mut Criterion) {
     let mut g = c.benchmark_group("ahc_update_nodes");
     for nodes in [7usize, 25, 100, 400] {
@@ -79,5 +131,5 @@ fn model(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, controller_step, rbf_scaling, model);
+criterion_group!(benches, controller_step, reference_step, rbf_scaling, model);
 criterion_main!(benches);

@@ -45,6 +45,18 @@ pub struct Args {
 enum Sub {
     /// Send a waypoint file (CSV or TOML) to omm-controller --reference trajectory.
     Send(SendArgs),
+    /// Tracking of finished runs: RMS and max of q_d − q from the first splice on, and a plot.
+    Report(ReportArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct ReportArgs {
+    /// Run directories (each with controller/trajectory.csv), as DIR or LABEL=DIR.
+    #[arg(required = true)]
+    runs: Vec<String>,
+    /// Write a plot of ‖e_platform‖ and ‖e_arm‖ over time to this PNG.
+    #[arg(long, value_name = "PNG")]
+    plot: Option<PathBuf>,
 }
 
 #[derive(Debug, clap::Args)]
@@ -347,6 +359,7 @@ pub fn message(
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     match args.command {
         Sub::Send(a) => send(a),
+        Sub::Report(a) => report(a),
     }
 }
 
@@ -492,6 +505,116 @@ fn send(a: SendArgs) -> Result<ExitCode, CliError> {
         parts.len(),
         last_end_ns as f64 * 1e-9
     );
+    Ok(ExitCode::SUCCESS)
+}
+
+/// `(t, e)` rows of a `trajectory.csv` from trajectory time `from` [s] to the end.
+fn motion_rows(path: &Path, from: f64) -> Result<Vec<(f64, [f64; 6])>, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut rows = Vec::new();
+    for (ln, l) in text.lines().enumerate().skip(1) {
+        let v: Result<Vec<f64>, _> = l.split(',').map(str::parse::<f64>).collect();
+        let v = v.map_err(|e| format!("{}:{}: {e}", path.display(), ln + 1))?;
+        if v.len() < 19 {
+            return Err(format!(
+                "{}:{}: expected ≥ 19 columns",
+                path.display(),
+                ln + 1
+            ));
+        }
+        if v[0] >= from - 1e-9 {
+            rows.push((v[0], core::array::from_fn(|i| v[13 + i])));
+        }
+    }
+    Ok(rows)
+}
+
+fn report(a: ReportArgs) -> Result<ExitCode, CliError> {
+    use omm_bench::plot::{line_plot, Scale, Series, COLORS};
+    const AXES: [&str; 6] = ["x", "y", "θb", "θ1", "θ2", "θ3"];
+    let mut curves: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    println!(
+        "| run | samples | over [s] | {} |",
+        AXES.map(|a| format!("RMS / max {a}")).join(" | ")
+    );
+    println!("|---|---|---|{}", "---|".repeat(6));
+    for spec in &a.runs {
+        let (label, dir) = spec
+            .split_once('=')
+            .unwrap_or((spec.as_str(), spec.as_str()));
+        let sum_path = Path::new(dir).join("controller").join("summary.json");
+        let summary: serde_json::Value = std::fs::read_to_string(&sum_path)
+            .map_err(|e| format!("{}: {e}", sum_path.display()))
+            .and_then(|t| {
+                serde_json::from_str(&t).map_err(|e| format!("{}: {e}", sum_path.display()))
+            })
+            .map_err(CliError::msg)?;
+        let Some(from) = summary["reference"]["first_splice_s"].as_f64() else {
+            return Err(CliError::msg(format!(
+                "{}: reference.first_splice_s is missing: the run followed no trajectory",
+                sum_path.display()
+            )));
+        };
+        let path = Path::new(dir).join("controller").join("trajectory.csv");
+        let rows = motion_rows(&path, from).map_err(CliError::msg)?;
+        if rows.is_empty() {
+            return Err(CliError::msg(format!(
+                "{}: no rows after the first splice",
+                path.display()
+            )));
+        }
+        let mut sq = [0.0; 6];
+        let mut mx = [0.0f64; 6];
+        for (_, e) in &rows {
+            for i in 0..6 {
+                sq[i] += e[i] * e[i];
+                mx[i] = mx[i].max(e[i].abs());
+            }
+        }
+        let n = rows.len() as f64;
+        let cells: Vec<String> = (0..6)
+            .map(|i| format!("{:.4} / {:.4}", (sq[i] / n).sqrt(), mx[i]))
+            .collect();
+        let span = rows.last().map_or(0.0, |r| r.0) - rows[0].0;
+        println!(
+            "| {label} | {} | {span:.2} | {} |",
+            rows.len(),
+            cells.join(" | ")
+        );
+        let t0 = rows[0].0;
+        let norm =
+            |e: &[f64; 6], r: std::ops::Range<usize>| r.map(|i| e[i] * e[i]).sum::<f64>().sqrt();
+        curves.push((
+            format!("{label} ‖e platform‖"),
+            rows.iter().map(|(t, e)| (t - t0, norm(e, 0..3))).collect(),
+        ));
+        curves.push((
+            format!("{label} ‖e arm‖"),
+            rows.iter().map(|(t, e)| (t - t0, norm(e, 3..6))).collect(),
+        ));
+    }
+    if let Some(png) = &a.plot {
+        let series: Vec<Series<'_>> = curves
+            .iter()
+            .enumerate()
+            .map(|(k, (l, p))| Series {
+                label: l,
+                points: p,
+                color: COLORS[k % COLORS.len()],
+            })
+            .collect();
+        line_plot(
+            png,
+            "Tracking error of a trajectory",
+            "time since the motion started [s]",
+            "‖q_d − q‖ [m, rad]",
+            &series,
+            Scale::Linear,
+            Scale::Linear,
+        )
+        .map_err(CliError::msg)?;
+        println!("wrote {}", png.display());
+    }
     Ok(ExitCode::SUCCESS)
 }
 

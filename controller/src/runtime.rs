@@ -385,6 +385,8 @@ pub struct ReferenceSummary {
     pub active_seq: u64,
     /// Messages waiting for their start at the end.
     pub pending: usize,
+    /// Trajectory time [s] of the first splice (the motion's start), null before any.
+    pub first_splice_s: Option<f64>,
     /// Accepted / refused counts.
     #[serde(flatten)]
     pub counters: TrajCounters,
@@ -559,6 +561,11 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 .config()
                 .trajectory
                 .eval(s.sim_time_ns as f64 * 1e-9),
+            // Not armed yet: no desired motion, report the measured pose.
+            Reference::Trajectory if !self.follower.is_armed() => Desired {
+                q: s.q,
+                ..Desired::default()
+            },
             Reference::Trajectory => self.follower.sample(s.sim_time_ns),
         }
     }
@@ -981,6 +988,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 kind: self.reference.name(),
                 active_seq: self.follower.active_seq(),
                 pending: self.follower.pending(),
+                first_splice_s: self.follower.first_splice_ns().map(|t| t as f64 * 1e-9),
                 counters: *self.follower.counters(),
             },
         }

@@ -231,6 +231,7 @@ pub struct Follower {
     n_pending: usize,
     armed: bool,
     last_ns: u64,
+    first_splice_ns: Option<u64>,
     counters: TrajCounters,
 }
 
@@ -251,6 +252,7 @@ impl Follower {
             n_pending: 0,
             armed: false,
             last_ns: 0,
+            first_splice_ns: None,
             counters: TrajCounters::default(),
         }
     }
@@ -295,6 +297,11 @@ impl Follower {
     /// Trajectory time left until the last point at `now_ns` [ns].
     pub fn time_left_ns(&self, now_ns: u64) -> u64 {
         self.path.end_ns().saturating_sub(now_ns)
+    }
+
+    /// Trajectory time [ns] of the first splice, `None` before any.
+    pub fn first_splice_ns(&self) -> Option<u64> {
+        self.first_splice_ns
     }
 
     /// Accepted messages waiting for their start.
@@ -422,6 +429,7 @@ impl Follower {
             match self.build(&p.msg, p.start_ns, at) {
                 Ok(()) => {
                     core::mem::swap(&mut self.path, &mut self.scratch);
+                    self.first_splice_ns.get_or_insert(at);
                     self.counters.accepted += 1;
                     self.counters.last_accepted_seq = p.msg.seq;
                 }
