@@ -20,7 +20,7 @@
 //! accepted (before its own start); the controller's path is then the same
 //! as if the file had been one message. The command exits 0 once the last
 //! message is accepted, 1 when the controller refuses one (with the reason)
-//! or gives no verdict within `--timeout`, 2 for a bad file or arguments.
+//! or gives no verdict within `--timeout` (and for other errors), 2 for a bad file.
 
 use crate::cli::CliError;
 use omm_shared::abi::{

@@ -11,6 +11,10 @@
 //!   lockstep timeout, in short slices so a stop request is seen), answer
 //!   state k with a command whose `state_seq == k`.
 //! * Trajectory time is the used state's `sim_time_ns` in both modes.
+//! * The reference: the scenario's trajectory, or (after
+//!   [`Controller::follow_trajectories`]) the received `omm::Trajectory.v1`
+//!   messages, taken from the ports at the start of each cycle (at most 16)
+//!   and followed by [`crate::trajectory::Follower`].
 //! * Each cycle: [`Safety::tick`] decides Run or Hold; Run with a new state
 //!   runs [`ArmLaw::update`]; Run without a new state (the state is still
 //!   fresh) repeats the last Run command with a new seq and stamp; Hold
