@@ -123,8 +123,12 @@ impl Ports for IpcPorts {
     #[inline]
     fn next_trajectory(&mut self) -> Option<Trajectory> {
         let rx = self.trajectory.as_ref()?;
-        rx.drain_events();
-        rx.next()
+        let m = rx.next();
+        if m.is_some() {
+            // The sender notifies after each send: consume those events.
+            rx.drain_events();
+        }
+        m
     }
 }
 
