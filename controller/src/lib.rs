@@ -9,6 +9,7 @@
 //! * [`safety`]: the Run/Hold state machine of `docs/safety.md`.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
+//! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
 //! * [`alloc_count`]: the counting global allocator of the binary
 //!   (re-exported from `omm_shared`, which the plant shares).
 
@@ -19,5 +20,6 @@ pub mod rbf;
 pub mod riccati;
 pub mod runtime;
 pub mod safety;
+pub mod trajectory;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

@@ -2,11 +2,12 @@
 //!
 //! ```text
 //! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
-//!                [--controller ahc|ctc] [--mode realtime|paced|lockstep]
+//!                [--controller ahc|ctc|tde] [--mode realtime|paced|lockstep]
+//!                [--reference scenario|trajectory]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
 //! ```
 //!
-//! Reads `omm/<robot>/state`, publishes `omm/<robot>/command` (as its single
+//! Reads `omm/<robot>/state` and `omm/<robot>/trajectory`, publishes `omm/<robot>/command` (as its single
 //! publisher) and `omm/<robot>/status`. At exit (duration elapsed or
 //! SIGINT/SIGTERM: final Hold, exit 0) writes `<out>/controller/`:
 //! `wake.hgrm`, `period.hgrm`, `compute.hgrm`, `state_age.hgrm`,
@@ -20,14 +21,14 @@
 
 use clap::Parser;
 use omm_controller::alloc_count::{self, CountingAlloc};
-use omm_controller::config::{ConfigError, ControllerConfig, Mode};
+use omm_controller::config::{ConfigError, ControllerConfig, Mode, Reference};
 use omm_controller::runtime::{
     metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
 };
 use omm_controller::safety::SafetyConfig;
 use omm_controller::{ArmLaw, LawConfig};
-use omm_shared::abi::{command_service, qos, state_service, status_service};
-use omm_shared::abi::{Command, ControllerStatus, PlantState};
+use omm_shared::abi::{command_service, qos, state_service, status_service, trajectory_service};
+use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::rt::{self, RtRequest};
@@ -68,6 +69,10 @@ struct Cli {
     /// `lockstep` [default: realtime].
     #[arg(long, value_name = "realtime|paced|lockstep")]
     mode: Option<String>,
+    /// `scenario` (the scenario's trajectory) or `trajectory` (messages on
+    /// omm/<robot>/trajectory) [default: scenario].
+    #[arg(long, value_name = "scenario|trajectory")]
+    reference: Option<String>,
     /// Run length [s]; absent or 0 = until SIGINT/SIGTERM. Lockstep: states answered × period.
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
@@ -152,6 +157,15 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
                 "mode",
                 "--mode",
                 format!("'{m}' must be realtime, paced or lockstep"),
+            )
+        })?;
+    }
+    if let Some(r) = &cli.reference {
+        cfg.reference = Reference::parse(r).ok_or_else(|| {
+            cli_error(
+                "reference",
+                "--reference",
+                format!("'{r}' must be scenario or trajectory"),
             )
         })?;
     }
@@ -251,14 +265,16 @@ struct Services {
         Channel<PlantState>,
         Channel<ControllerStatus>,
         Channel<Command>,
+        Channel<Trajectory>,
     ),
     _node: Node<Ipc>,
     /// Dead nodes whose resources were removed at start.
     cleaned: usize,
 }
 
-/// Cleans dead nodes, creates the node and opens the three services
-/// (state subscriber first, then status and the single command publisher).
+/// Cleans dead nodes, creates the node and opens the four services
+/// (state subscriber first, then status, the single command publisher and
+/// the trajectory subscriber).
 fn open_services(robot: &str) -> Result<Services, Fail> {
     let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
     let icfg = ipc::config().map_err(ipc_err)?;
@@ -290,13 +306,17 @@ fn open_services(robot: &str) -> Result<Services, Fail> {
         }
         Err(e) => return Err(ipc_err(e)),
     };
+    let traj_ch = Channel::<Trajectory>::open_trajectory(&node, &trajectory_service(robot))
+        .map_err(ipc_err)?;
+    let traj_rx = traj_ch.receiver().map_err(ipc_err)?;
     Ok(Services {
         ports: Some(IpcPorts {
             state: state_rx,
             command,
             status: status_tx,
+            trajectory: Some(traj_rx),
         }),
-        _channels: (state_ch, status_ch, cmd_ch),
+        _channels: (state_ch, status_ch, cmd_ch, traj_ch),
         _node: node,
         cleaned,
     })
@@ -354,10 +374,11 @@ fn enter_realtime(cfg: &ControllerConfig, bounded: bool) -> rt::RtReport {
         "until SIGINT/SIGTERM".to_string()
     };
     println!(
-        "omm-controller: robot {}, {}, {} mode, period {} µs, {duration}; real-time: {}",
+        "omm-controller: robot {}, {}, {} mode, reference {}, period {} µs, {duration}; real-time: {}",
         cfg.robot,
         cfg.controller.name(),
         cfg.mode.name(),
+        cfg.reference.name(),
         cfg.period_ns as f64 / 1000.0,
         rt_report.one_line()
     );
@@ -392,6 +413,9 @@ fn loop_thread(
     )
     .map_err(|e| Fail::Run(format!("{}: {e}", hlog_path.display())))?;
     let mut ctl = Controller::new(ports, MonotonicClock, loop_cfg, law, safety, Some(hlog));
+    if cfg.reference == Reference::Trajectory {
+        ctl.follow_trajectories(cfg.trajectory.limits());
+    }
 
     let rt_report = enter_realtime(&cfg, loop_cfg.max_periods.is_some());
     let stop = ctl.run(&rt::stop_requested);
@@ -439,6 +463,7 @@ fn loop_thread(
     });
     write_summary(&dir, &report, extra)?;
     print_stop_line(stop, &report, &mem);
+    print_reference_line(&cfg, &report);
     print_percentile_table(&ctl.histograms().named());
     println!("omm-controller: wrote {}", dir.display());
     Ok(())
@@ -519,6 +544,23 @@ fn print_stop_line(stop: StopReason, report: &RunReport, mem: &rt::MemUsage) {
             t.rms_after_settle[3],
             t.rms_after_settle[4],
             t.rms_after_settle[5]
+        );
+    }
+}
+
+/// The trajectory messages accepted and refused (when following them, or
+/// when any was refused).
+fn print_reference_line(cfg: &ControllerConfig, report: &RunReport) {
+    let r = &report.reference;
+    if cfg.reference == Reference::Trajectory || r.counters.refused_total() > 0 {
+        println!(
+            "omm-controller: reference {}: {} trajectory message(s) accepted, {} refused (last refused seq {}: {}), seq in force {}",
+            r.kind,
+            r.counters.accepted,
+            r.counters.refused_total(),
+            r.counters.last_refused_seq,
+            omm_shared::abi::refusal_reason_name(r.counters.last_refusal),
+            r.active_seq
         );
     }
 }

@@ -14,8 +14,8 @@ use omm_bridge::runtime::{
     default_config, omm_bridge_run, BackendVtable, CActuation, Report, OMM_BRIDGE_MODE_LOCKSTEP,
 };
 use omm_bridge::{OMM_BRIDGE_OK, OMM_BRIDGE_TIMEOUT};
-use omm_shared::alloc_count::{self, CountingAlloc};
 use omm_shared::abi::{command_service, qos, state_service, Command, PlantState, MODE_RUN};
+use omm_shared::alloc_count::{self, CountingAlloc};
 use omm_shared::ipc::{self, monotonic_ns, Channel};
 use omm_tests::Isolation;
 use std::ffi::{c_void, CString};
