@@ -15,7 +15,7 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc`, `ctc` or `both`.
+    /// `ahc`, `ctc`, `tde`, `both` (AHC and CTC) or `all` (CTC, TDE, AHC).
     #[arg(long, default_value = "both")]
     controller: String,
     /// Simulated time [s] (default: the scenario's `duration_s`).
@@ -37,10 +37,11 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
     let kinds: Vec<ControllerKind> = match args.controller.as_str() {
         "both" => vec![ControllerKind::Ahc, ControllerKind::Ctc],
+        "all" => ControllerKind::ALL.to_vec(),
         s => vec![ControllerKind::parse(s).ok_or_else(|| {
             CliError::arg(
                 "--controller",
-                format!("'{s}' is not one of ahc, ctc, both"),
+                format!("'{s}' is not one of ahc, ctc, tde, both, all"),
             )
         })?],
     };

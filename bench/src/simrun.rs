@@ -1,6 +1,11 @@
 //! The in-process simulation of Section IV: controller and plant stepped
 //! exactly as the two processes step them in lockstep mode (1 kHz, zero-order
 //! hold of each command over one period), far faster than real time.
+//!
+//! The statistics and the logged rows use the plant's *true* state against
+//! `q_d` at the true time, not the measured state the controller sees (they
+//! are the same with ideal sensors; with the sensor models of
+//! `[plant.sensors]` the measured one is quantised, noisy or late).
 
 use omm_controller::{ArmLaw, ConfigError, LawConfig};
 use omm_plant::{Actuation, SimPlant};
@@ -11,7 +16,7 @@ pub use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
 /// Options of one in-process run.
 #[derive(Debug, Clone, Copy)]
 pub struct SimOptions {
-    /// AHC or CTC.
+    /// AHC, CTC or TDE.
     pub kind: ControllerKind,
     /// Simulated duration [s].
     pub duration_s: f64,
@@ -45,13 +50,16 @@ pub fn run(
         let t = state.sim_time_ns as f64 * 1e-9;
         let cmd = law.update(&state, t);
         let d = law.diagnostics();
-        acc.add(t, &d.error);
+        let truth = plant.q();
+        let des = scenario.trajectory.eval(plant.time_s());
+        let error: [f64; 6] = core::array::from_fn(|i| des.q[i] - truth[i]);
+        acc.add(t, &error);
         if k % log_every == 0 {
             on_row(&Row {
                 t,
-                q: state.q,
-                q_des: d.desired.q,
-                error: d.error,
+                q: truth,
+                q_des: des.q,
+                error,
                 wheel_rate: cmd.wheel_rate,
                 arm_torque: cmd.arm_torque,
                 w_norm: d.w_norm,

@@ -19,11 +19,14 @@
 
 use crate::rbf::{Rbf, INPUTS};
 use crate::riccati::{error_dynamics, solve_riccati, RiccatiError};
+use crate::tde::Tde;
 use nalgebra::{Matrix3, Matrix6, SMatrix, Vector3, Vector6};
 use omm_shared::abi::{Command, PlantState, MODE_RUN};
 use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
 use omm_shared::kinematics::{steering_angles, wheel_jacobian};
-use omm_shared::scenario::{ControllerKind, ControllerSpec, Desired, ScenarioError, Trajectory};
+use omm_shared::scenario::{
+    ControllerKind, ControllerSpec, Desired, RbfInput, ScenarioError, Trajectory,
+};
 use std::fmt;
 
 /// Validated controller configuration (built from a scenario's `[controller]`).
@@ -136,6 +139,9 @@ pub struct ArmLaw {
     /// Solution of eq. (31).
     p: Matrix6<f64>,
     rbf: Option<Rbf>,
+    tde: Option<Tde>,
+    /// `ė2` through the optional learning-signal filter (`rbf.error_filter_hz`).
+    ed2_filt: Vector3<f64>,
     data: ModelData,
     prev_time: Option<f64>,
     prev_qd2: Vector3<f64>,
@@ -153,13 +159,16 @@ impl ArmLaw {
         let btp = b.transpose() * p;
         let rbf = match cfg.kind {
             ControllerKind::Ahc => Some(Rbf::new(&cfg.spec.rbf)),
-            ControllerKind::Ctc => None,
+            ControllerKind::Ctc | ControllerKind::Tde => None,
         };
+        let tde = (cfg.kind == ControllerKind::Tde).then(|| Tde::new(&cfg.spec.tde));
         Ok(Self {
             cfg,
             btp,
             p,
             rbf,
+            tde,
+            ed2_filt: Vector3::zeros(),
             data: ModelData::new(),
             prev_time: None,
             prev_qd2: Vector3::zeros(),
@@ -198,6 +207,9 @@ impl ArmLaw {
     pub fn reset_history(&mut self) {
         self.prev_time = None;
         self.qdd2_est = Vector3::zeros();
+        if let Some(tde) = self.tde.as_mut() {
+            tde.reset();
+        }
     }
 
     /// One control step from `state` at trajectory time `t` [s] (the state's
@@ -233,15 +245,15 @@ impl ArmLaw {
         }
 
         // Arm, eq. (14) with q̈2d, and the coupling torque M21 a1.
-        self.cfg.model.compute(&q, &qd, &mut self.data);
+        // M and the bias C q̇ + G only (Newton–Euler form; C itself is not needed).
+        self.cfg.model.mass_and_bias_mut(&q, &qd, &mut self.data);
         let m22 = arm_block(&self.data.m);
         let m21 = coupling_block(&self.data.m);
         let e2 = e.fixed_rows::<3>(3).into_owned();
         let ed2 = ed.fixed_rows::<3>(3).into_owned();
         let bias_arm = self.data.bias.fixed_rows::<3>(3).into_owned();
-        let tau0 = m22 * (qdd_des.fixed_rows::<3>(3) + self.cfg.kd2 * ed2 + self.cfg.kp2 * e2)
-            + bias_arm
-            + m21 * a1;
+        let v2 = qdd_des.fixed_rows::<3>(3) + self.cfg.kd2 * ed2 + self.cfg.kp2 * e2;
+        let tau0 = m22 * v2 + bias_arm + m21 * a1;
 
         // q̈2 estimate: first-order-filtered difference of the measured rates.
         let qd2 = qd.fixed_rows::<3>(3).into_owned();
@@ -262,36 +274,67 @@ impl ArmLaw {
         self.prev_qd2 = qd2;
         self.prev_time = Some(t);
 
-        // RBFNN compensation (AHC), eqs. (16), (25), (26), and learning.
-        let mut tau = tau0;
+        // TDE replaces the model-based torque by the time-delay estimate.
+        let mut tau = match self.tde.as_mut() {
+            Some(tde) => tde.torque(&v2, &qd2, dt),
+            None => tau0,
+        };
+
+        // RBFNN compensation (AHC), eqs. (16), (25), (26).
         let mut rho = Vector3::zeros();
         let mut w_norm = 0.0;
         if let Some(rbf) = self.rbf.as_mut() {
+            let spec = &self.cfg.spec.rbf;
             let mut z = [0.0; INPUTS];
             for i in 0..3 {
-                z[i] = q[3 + i];
-                z[3 + i] = qd[3 + i];
-                z[6 + i] = self.qdd2_est[i];
+                (z[i], z[3 + i], z[6 + i]) = match spec.input {
+                    RbfInput::Measured => (q[3 + i], qd[3 + i], self.qdd2_est[i]),
+                    RbfInput::Desired => (des.q[3 + i], des.qd[3 + i], des.qdd[3 + i]),
+                };
             }
             rho = rbf.output(&z);
             tau -= m22 * rho;
+        }
+
+        // Optional actuator limits.
+        let mut saturated = [false; 3];
+        for i in 0..3 {
+            let lim = self.cfg.spec.torque_limit[i];
+            if lim > 0.0 && tau[i].abs() > lim {
+                tau[i] = tau[i].clamp(-lim, lim);
+                saturated[i] = true;
+            }
+        }
+        if let Some(tde) = self.tde.as_mut() {
+            tde.record(&tau);
+        }
+
+        // Learning (AHC): Ŵ̇ = −γ Bᵀ P x φᵀ, x = [e2, ė2]. Anti-windup: a
+        // joint whose torque saturates does not adapt this step (its row of
+        // Bᵀ P x is zeroed), so Ŵ does not integrate an error the actuator
+        // cannot remove.
+        if let Some(rbf) = self.rbf.as_mut() {
+            let step = if first { self.cfg.period_s } else { dt };
+            let fc = self.cfg.spec.rbf.error_filter_hz;
+            if fc > 0.0 && !first {
+                let tf = 1.0 / (2.0 * core::f64::consts::PI * fc);
+                self.ed2_filt += dt / (tf + dt) * (ed2 - self.ed2_filt);
+            } else {
+                self.ed2_filt = ed2;
+            }
             let mut x = Vector6::zeros();
             x.fixed_rows_mut::<3>(0).copy_from(&e2);
-            x.fixed_rows_mut::<3>(3).copy_from(&ed2);
-            let s = self.btp * x;
-            let step = if first { self.cfg.period_s } else { dt };
+            x.fixed_rows_mut::<3>(3).copy_from(&self.ed2_filt);
+            let mut s = self.btp * x;
+            for i in 0..3 {
+                if saturated[i] {
+                    s[i] = 0.0;
+                }
+            }
             if step > 0.0 {
                 rbf.learn(&s, step, self.cfg.learning_sign);
             }
             w_norm = rbf.weight_norm();
-        }
-
-        // Optional actuator limits.
-        for i in 0..3 {
-            let lim = self.cfg.spec.torque_limit[i];
-            if lim > 0.0 {
-                tau[i] = tau[i].clamp(-lim, lim);
-            }
         }
 
         self.diag = Diagnostics {

@@ -5,6 +5,7 @@
 //! * [`riccati`]: the stabilising solution of eq. (31), at configure time.
 //! * [`rbf`]: the RBF network (eqs. 17–25) and the corrected learning law.
 //! * [`law`]: platform law (10), CTC (14) with the coupling torque, AHC (16).
+//! * [`tde`]: the time-delay estimation baseline (`--controller tde`).
 //! * [`config`]: the process configuration (`config/controller.toml`).
 //! * [`safety`]: the Run/Hold state machine of DESIGN.md section 4.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
@@ -18,5 +19,6 @@ pub mod rbf;
 pub mod riccati;
 pub mod runtime;
 pub mod safety;
+pub mod tde;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

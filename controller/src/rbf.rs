@@ -16,7 +16,21 @@
 //! [`Rbf::learn`] are real-time safe (no allocation, no lock).
 
 use nalgebra::Vector3;
-use omm_shared::scenario::RbfSpec;
+use omm_shared::scenario::{CentreLayout, RbfSpec};
+
+/// The first nine primes: the Halton bases of the nine inputs.
+const HALTON_BASES: [u64; INPUTS] = [2, 3, 5, 7, 11, 13, 17, 19, 23];
+
+/// Element `index` (≥ 1) of the van der Corput sequence in `base`, in [0, 1).
+fn van_der_corput(mut index: u64, base: u64) -> f64 {
+    let (mut v, mut f) = (0.0, 1.0 / base as f64);
+    while index > 0 {
+        v += (index % base) as f64 * f;
+        index /= base;
+        f /= base as f64;
+    }
+    v
+}
 
 /// Input dimension: `q2, q̇2, q̈2`.
 pub const INPUTS: usize = 9;
@@ -28,6 +42,7 @@ pub struct Rbf {
     inv_scale: [f64; INPUTS],
     inv_two_sigma_sq: f64,
     gamma: f64,
+    dead_zone: f64,
     sigma_mod: f64,
     w_max: f64,
     /// `Ŵ` stored node-major: `w[j]` is column `j` (3 outputs).
@@ -38,20 +53,31 @@ pub struct Rbf {
 
 impl Rbf {
     /// Builds the network of `spec` with zero weights (`Ŵ(0) = 0`, Section IV).
-    /// Centres: `c_j = (−span + 2·span·j/(n−1)) · [1, …, 1]` in normalised
-    /// units (one node at the origin when `n = 1`).
+    /// Centres, in normalised units:
+    /// * `diagonal`: `c_j = (−span + 2·span·j/(n−1)) · [1, …, 1]` (one node at
+    ///   the origin when `n = 1`);
+    /// * `halton`: node 0 at the origin, node `j ≥ 1` at
+    ///   `span · (2 h_k(j) − 1)` on axis `k`, `h_k` the van der Corput
+    ///   sequence in the `k`-th prime base — a low-discrepancy fill of the box.
     ///
     /// Not real-time safe: allocates the buffers.
     pub fn new(spec: &RbfSpec) -> Self {
         let n = spec.nodes.max(1);
+        let span = spec.centre_span;
         let centres = (0..n)
-            .map(|j| {
-                let v = if n == 1 {
-                    0.0
-                } else {
-                    -spec.centre_span + 2.0 * spec.centre_span * j as f64 / (n - 1) as f64
-                };
-                [v; INPUTS]
+            .map(|j| match spec.centres {
+                CentreLayout::Diagonal => {
+                    let v = if n == 1 {
+                        0.0
+                    } else {
+                        -span + 2.0 * span * j as f64 / (n - 1) as f64
+                    };
+                    [v; INPUTS]
+                }
+                CentreLayout::Halton if j == 0 => [0.0; INPUTS],
+                CentreLayout::Halton => core::array::from_fn(|k| {
+                    span * (2.0 * van_der_corput(j as u64, HALTON_BASES[k]) - 1.0)
+                }),
             })
             .collect::<Vec<_>>()
             .into_boxed_slice();
@@ -60,6 +86,7 @@ impl Rbf {
             inv_scale: core::array::from_fn(|k| 1.0 / spec.input_scale[k]),
             inv_two_sigma_sq: 1.0 / (2.0 * spec.width * spec.width),
             gamma: spec.gamma,
+            dead_zone: spec.dead_zone,
             sigma_mod: spec.sigma_mod,
             w_max: spec.w_max,
             w: vec![[0.0; 3]; n].into_boxed_slice(),
@@ -101,11 +128,21 @@ impl Rbf {
     /// `s = Bᵀ P x` and the `φ` of the last [`Rbf::output`]:
     /// `Ŵ ← Ŵ + dt (−γ s φᵀ − σ_m Ŵ)`, then the optional projection.
     /// `sign = −1` is the corrected law; `+1` reproduces eq. (30) as printed
-    /// (only for the regression test that shows it diverges).
+    /// (only for the regression test that shows it diverges). With a dead
+    /// zone `δ > 0`, `γ` is scaled by `max(0, 1 − δ/‖s‖)`: no adaptation on
+    /// signals the size of sensor noise, the full rate on large errors.
     ///
     /// Real-time safe: no allocation, no lock.
     pub fn learn(&mut self, s: &Vector3<f64>, dt: f64, sign: f64) {
-        let g = sign * self.gamma * dt;
+        let mut g = sign * self.gamma * dt;
+        if self.dead_zone > 0.0 {
+            let n = s.norm();
+            g *= if n > self.dead_zone {
+                1.0 - self.dead_zone / n
+            } else {
+                0.0
+            };
+        }
         let leak = 1.0 - self.sigma_mod * dt;
         let mut norm_sq = 0.0;
         for (w, phi) in self.w.iter_mut().zip(self.phi.iter()) {
@@ -193,6 +230,45 @@ mod tests {
             rbf.learn(&Vector3::new(10.0, 10.0, 10.0), 1e-3, -1.0);
         }
         assert!((rbf.weight_norm() - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn halton_centres_fill_the_box_off_the_diagonal() {
+        let spec = RbfSpec {
+            nodes: 16,
+            centres: CentreLayout::Halton,
+            ..RbfSpec::default()
+        };
+        let rbf = Rbf::new(&spec);
+        assert_eq!(rbf.centres[0], [0.0; INPUTS]);
+        // Node 1: h_k(1) = 1/base_k, so c = 2/base − 1 per axis.
+        for k in 0..INPUTS {
+            let expect = 2.0 / HALTON_BASES[k] as f64 - 1.0;
+            assert!((rbf.centres[1][k] - expect).abs() < 1e-15);
+        }
+        // Every centre inside the box, and no centre on the diagonal.
+        for c in rbf.centres.iter().skip(1) {
+            assert!(c.iter().all(|v| v.abs() <= 1.0));
+            assert!(c.iter().any(|v| (v - c[0]).abs() > 1e-3), "{c:?}");
+        }
+    }
+
+    #[test]
+    fn dead_zone_stops_learning_on_small_signals_only() {
+        let spec = RbfSpec {
+            dead_zone: 1.0,
+            ..RbfSpec::default()
+        };
+        let mut rbf = Rbf::new(&spec);
+        rbf.output(&[0.0; INPUTS]);
+        rbf.learn(&Vector3::new(0.9, 0.0, 0.0), 1e-3, -1.0);
+        assert_eq!(rbf.weight_norm(), 0.0);
+        // ‖s‖ = 4: γ scaled by 1 − 1/4.
+        let mut plain = Rbf::new(&RbfSpec::default());
+        plain.output(&[0.0; INPUTS]);
+        plain.learn(&Vector3::new(4.0, 0.0, 0.0), 1e-3, -1.0);
+        rbf.learn(&Vector3::new(4.0, 0.0, 0.0), 1e-3, -1.0);
+        assert!((rbf.weight_norm() - 0.75 * plain.weight_norm()).abs() < 1e-12);
     }
 
     #[test]

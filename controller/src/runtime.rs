@@ -24,7 +24,8 @@ use crate::alloc_count::{self, AllocStats};
 use crate::law::ArmLaw;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use omm_shared::abi::{
-    Command, ControllerStatus, PlantState, CONTROLLER_AHC, CONTROLLER_CTC, HOLD_NON_FINITE,
+    Command, ControllerStatus, PlantState, CONTROLLER_AHC, CONTROLLER_CTC, CONTROLLER_TDE,
+    HOLD_NON_FINITE,
     HOLD_SHUTDOWN, MODE_HOLD,
 };
 use omm_shared::ipc::{self, Receiver, Sender};
@@ -416,6 +417,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         let controller_code = match law.kind() {
             ControllerKind::Ahc => CONTROLLER_AHC,
             ControllerKind::Ctc => CONTROLLER_CTC,
+            ControllerKind::Tde => CONTROLLER_TDE,
         };
         let cfg = LoopConfig {
             status_every: cfg.status_every.max(1),

@@ -22,7 +22,30 @@
 //! * **Arm**, second row of eq. (12) with the actual parameters:
 //!   `M22 q̈2 = τ2 − [C q̇]arm − G2 − Δ2(q̇2) − d2(t) − M21 q̈1`.
 //! * Integration: classic RK4 with `substeps` steps inside each command hold
-//!   (zero-order hold of the command over one period).
+//!   (zero-order hold of the command over one period). One step per 1 ms
+//!   period is the default; the test `one_rk4_step_matches_a_fine_integration`
+//!   compares it with 256 substeps.
+//!
+//! # Sensors and actuators (`[plant.sensors]`, `[plant.actuators]`)
+//!
+//! Ideal by default (the paper). After every period the plant samples:
+//!
+//! * arm joints and wheel angles through encoders of `counts_per_rev`: the
+//!   reported angle is `floor(θ / step) · step`, `step = 2π / counts` (a
+//!   counter's truncation);
+//! * rates either ideal plus Gaussian noise, or (`rate = "difference"`) the
+//!   backward difference of the last two reported angles over one period;
+//! * the platform pose `[x, y, θb]` plus Gaussian noise, its rates plus
+//!   Gaussian noise;
+//! * a measurement delay of `delay_periods`: [`SimPlant::measure`] reports
+//!   the sample taken that many periods ago (stamped with the current time,
+//!   as a controller that does not know about the delay sees it).
+//!
+//! Commands pass through an actuation delay of `delay_periods` (the plant
+//! applies the command it received that many periods earlier; the safe state
+//! before the first one), then saturate: each arm torque to
+//! `±arm_torque_limit_i`, each wheel rate to `±wheel_rate_limit`.
+//! Viscous friction `b θ̇` sits in `[plant.friction]` beside the Coulomb term.
 //!
 //! Safe state (no command, `Hold`, stale): `u1 = 0`, `τ2 = 0`.
 
@@ -33,8 +56,69 @@ use omm_shared::kinematics::{wheel_jacobian, wheel_jacobian_pinv, WheelJacobian}
 use omm_shared::linalg::solve_spd3;
 use omm_shared::params::WheelParams;
 use omm_shared::scenario::{
-    ArmFriction, Disturbance, InitialState, PlantSpec, ScenarioError, ServoModel,
+    ActuatorSpec, ArmFriction, Disturbance, InitialState, PlantSpec, RateSensing, ScenarioError,
+    SensorSpec, ServoModel,
 };
+use rand_core::{Rng, SeedableRng};
+use rand_xorshift::XorShiftRng;
+
+/// Slots of the delay lines: the longest delay plus the newest entry.
+const DELAY_SLOTS: usize = SensorSpec::MAX_DELAY + 1;
+
+/// One sensor sample: what [`SimPlant::measure`] reports.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Sample {
+    q: [f64; 6],
+    qd: [f64; 6],
+    wheel: [f64; 6],
+    wheel_rate: [f64; 6],
+}
+
+/// `floor(v / step) · step` (exact when `step = 0`).
+#[inline]
+fn quantise(v: f64, step: f64) -> f64 {
+    if step > 0.0 {
+        (v / step).floor() * step
+    } else {
+        v
+    }
+}
+
+/// Gaussian noise source (Box–Muller over a xorshift generator).
+#[derive(Debug, Clone)]
+struct Noise {
+    rng: XorShiftRng,
+    spare: Option<f64>,
+}
+
+impl Noise {
+    fn new(seed: u64) -> Self {
+        Self {
+            rng: XorShiftRng::seed_from_u64(seed),
+            spare: None,
+        }
+    }
+
+    /// A uniform sample in (0, 1].
+    fn uniform(&mut self) -> f64 {
+        ((self.rng.next_u64() >> 11) as f64 + 1.0) * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// `N(0, std²)`; no draw when `std = 0` (ideal sensors stay deterministic).
+    fn gauss(&mut self, std: f64) -> f64 {
+        if std == 0.0 {
+            return 0.0;
+        }
+        if let Some(z) = self.spare.take() {
+            return std * z;
+        }
+        let (u1, u2) = (self.uniform(), self.uniform());
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (2.0 * core::f64::consts::PI * u2).sin_cos();
+        self.spare = Some(r * s);
+        std * r * c
+    }
+}
 
 /// Integrator state: `q (6), q̇ (6), ζ (6)`.
 type X = SVector<f64, 18>;
@@ -84,6 +168,16 @@ pub struct SimPlant {
     steps: u64,
     data: ModelData,
     last_actuation: Actuation,
+    sensors: SensorSpec,
+    actuators: ActuatorSpec,
+    arm_step: f64,
+    wheel_step: f64,
+    noise: Noise,
+    /// Sensor samples, newest at `head`.
+    samples: [Sample; DELAY_SLOTS],
+    /// Commands received, newest at `head`.
+    commands: [Actuation; DELAY_SLOTS],
+    head: usize,
 }
 
 impl SimPlant {
@@ -102,7 +196,14 @@ impl SimPlant {
         for i in 0..3 {
             x[12 + 2 * i + 1] = initial.eta[i];
         }
-        Ok(Self {
+        let step_of = |counts: u64| {
+            if counts == 0 {
+                0.0
+            } else {
+                2.0 * core::f64::consts::PI / counts as f64
+            }
+        };
+        let mut plant = Self {
             model: Model::new(&params),
             wheels: params.wheels,
             friction: spec.friction,
@@ -116,7 +217,76 @@ impl SimPlant {
             steps: 0,
             data: ModelData::new(),
             last_actuation: Actuation::SAFE,
-        })
+            sensors: spec.sensors,
+            actuators: spec.actuators,
+            arm_step: step_of(spec.sensors.arm_counts_per_rev),
+            wheel_step: step_of(spec.sensors.wheel_counts_per_rev),
+            noise: Noise::new(spec.sensors.seed),
+            samples: [Sample::default(); DELAY_SLOTS],
+            commands: [Actuation::SAFE; DELAY_SLOTS],
+            head: 0,
+        };
+        // Before the first period every delayed slot holds the initial
+        // sample, whose rates are the true ones (no previous angle to
+        // difference against).
+        let first = plant.sample(None);
+        plant.samples = [first; DELAY_SLOTS];
+        Ok(plant)
+    }
+
+    /// The true wheel rates `ζ̇ = J0 q̇1`.
+    fn true_wheel_rates(&self) -> [f64; 6] {
+        (self.j0(&self.x) * Vector3::new(self.x[6], self.x[7], self.x[8])).into()
+    }
+
+    /// One sensor sample of the current state; `prev` is the previous
+    /// sample (for the differenced rates).
+    fn sample(&mut self, prev: Option<&Sample>) -> Sample {
+        let se = self.sensors;
+        let true_wr = self.true_wheel_rates();
+        let mut out = Sample::default();
+        for i in 0..3 {
+            out.q[i] = self.x[i] + self.noise.gauss(se.pose_noise[i]);
+            out.qd[i] = self.x[6 + i] + self.noise.gauss(se.platform_rate_noise[i]);
+        }
+        for i in 3..6 {
+            out.q[i] = quantise(self.x[i], self.arm_step);
+        }
+        for i in 0..6 {
+            out.wheel[i] = quantise(self.x[12 + i], self.wheel_step);
+        }
+        match (se.rate, prev) {
+            (RateSensing::Difference, Some(p)) => {
+                let inv = 1.0 / self.period_s;
+                for i in 3..6 {
+                    out.qd[i] = (out.q[i] - p.q[i]) * inv;
+                }
+                for i in 0..6 {
+                    out.wheel_rate[i] = (out.wheel[i] - p.wheel[i]) * inv;
+                }
+            }
+            (RateSensing::Difference, None) => {
+                for i in 3..6 {
+                    out.qd[i] = self.x[6 + i];
+                }
+                out.wheel_rate = true_wr;
+            }
+            (RateSensing::Ideal, _) => {
+                for i in 3..6 {
+                    out.qd[i] = self.x[6 + i] + self.noise.gauss(se.arm_rate_noise);
+                }
+                for i in 0..6 {
+                    out.wheel_rate[i] = true_wr[i] + self.noise.gauss(se.wheel_rate_noise);
+                }
+            }
+        }
+        out
+    }
+
+    /// The slot `back` entries before the newest.
+    #[inline]
+    fn slot(&self, back: usize) -> usize {
+        (self.head + DELAY_SLOTS - back) % DELAY_SLOTS
     }
 
     /// Simulated time [s].
@@ -150,17 +320,42 @@ impl SimPlant {
 
     /// Fills the measured part of a state sample: `sim_time_ns`, `q`, `q̇`,
     /// `ζ`, `ζ̇` and the simulated flag (seq, stamps and the other status
-    /// bits are the runtime's).
+    /// bits are the runtime's). Through the sensor models: quantised,
+    /// differenced or noisy, and delayed as `[plant.sensors]` says (exact
+    /// with the default, ideal sensors).
     pub fn measure(&self, out: &mut PlantState) {
         out.sim_time_ns = (self.time_s * 1e9).round() as u64;
-        out.q = self.q();
-        out.qd = self.qd();
-        for i in 0..6 {
-            out.wheel[i] = self.x[12 + i];
-        }
-        let zd = self.j0(&self.x) * Vector3::new(self.x[6], self.x[7], self.x[8]);
-        out.wheel_rate = zd.into();
+        let s = &self.samples[self.slot(self.sensors.delay_periods)];
+        out.q = s.q;
+        out.qd = s.qd;
+        out.wheel = s.wheel;
+        out.wheel_rate = s.wheel_rate;
         out.status |= STATUS_SIMULATED;
+    }
+
+    /// The actuation that acts now after the actuation delay and the
+    /// saturations (needs the newest command at `head`).
+    fn applied(&self) -> Actuation {
+        let a = &self.actuators;
+        let mut u = self.commands[self.slot(a.delay_periods)];
+        for i in 0..3 {
+            let lim = a.arm_torque_limit[i];
+            if lim > 0.0 {
+                u.arm_torque[i] = u.arm_torque[i].clamp(-lim, lim);
+            }
+        }
+        if a.wheel_rate_limit > 0.0 {
+            for v in u.wheel_rate.iter_mut() {
+                *v = v.clamp(-a.wheel_rate_limit, a.wheel_rate_limit);
+            }
+        }
+        u
+    }
+
+    /// The actuation applied during the last period (after delay and
+    /// saturation).
+    pub fn last_applied(&self) -> &Actuation {
+        &self.last_actuation
     }
 
     /// A full sample with `seq = steps + 1` (for in-process use).
@@ -211,10 +406,25 @@ impl SimPlant {
         dx
     }
 
-    /// Advances one period with `u` held (zero-order hold).
+    /// Advances one period: `cmd` enters the actuation delay line, the
+    /// command due now (after the delay, saturated) is held over the period
+    /// (zero-order hold), and the sensors take a new sample.
     ///
     /// Real-time safe: no allocation.
-    pub fn step(&mut self, u: &Actuation) {
+    pub fn step(&mut self, cmd: &Actuation) {
+        let prev_head = self.head;
+        self.head = (self.head + 1) % DELAY_SLOTS;
+        self.commands[self.head] = *cmd;
+        let u = self.applied();
+        self.integrate(&u);
+        let prev = self.samples[prev_head];
+        let next = self.sample(Some(&prev));
+        self.samples[self.head] = next;
+    }
+
+    /// Integrates one period under `u`.
+    fn integrate(&mut self, u: &Actuation) {
+        let u = &*u;
         let ideal = self.servo == ServoModel::Ideal;
         if ideal {
             // Platform rate jumps to J0⁺ u1; the arm takes the impulse.

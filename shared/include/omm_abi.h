@@ -188,6 +188,8 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 #define OMM_CONTROLLER_AHC UINT32_C(0)
 /** `ControllerStatus.controller`: computed-torque baseline. */
 #define OMM_CONTROLLER_CTC UINT32_C(1)
+/** `ControllerStatus.controller`: time-delay estimation baseline. */
+#define OMM_CONTROLLER_TDE UINT32_C(2)
 
 /** The ABI type name of `omm_ControllerStatus`, identical in every language binding. */
 #define OMM_CONTROLLER_STATUS_TYPE_NAME "omm::ControllerStatus.v1"
@@ -214,7 +216,7 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
  * | 160 | compute_ns_max | u64 | largest compute time so far |
  * | 168 | wake_latency_ns_max | u64 | largest wake-up latency so far |
  * | 176 | mode | u32 | mode of the last command (0 Run, 1 Hold) |
- * | 180 | controller | u32 | 0 AHC, 1 CTC |
+ * | 180 | controller | u32 | 0 AHC, 1 CTC, 2 TDE |
  * | 184 | hold_reason | u32 | `HOLD_*` bits of the last cycle, 0 in Run |
  * | 188 | _pad | u32 | 0 |
  */
@@ -251,7 +253,7 @@ typedef struct omm_ControllerStatus {
     uint64_t wake_latency_ns_max;
     /** Mode of the last command. */
     uint32_t mode;
-    /** `OMM_CONTROLLER_AHC` or `OMM_CONTROLLER_CTC`. */
+    /** `OMM_CONTROLLER_AHC`, `OMM_CONTROLLER_CTC` or `OMM_CONTROLLER_TDE`. */
     uint32_t controller;
     /** `OMM_HOLD_*` bits of the last cycle, 0 in Run. */
     uint32_t hold_reason;

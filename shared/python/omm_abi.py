@@ -53,6 +53,7 @@ __all__ = [
     "HOLD_SHUTDOWN",
     "CONTROLLER_AHC",
     "CONTROLLER_CTC",
+    "CONTROLLER_TDE",
     "DEFAULT_ROBOT",
     "MAX_ROBOT_NAME_LEN",
     "validate_robot_name",
@@ -223,6 +224,8 @@ HOLD_SHUTDOWN = 1 << 7
 CONTROLLER_AHC = 0
 #: ``ControllerStatus.controller``: computed-torque baseline.
 CONTROLLER_CTC = 1
+#: ``ControllerStatus.controller``: time-delay estimation baseline.
+CONTROLLER_TDE = 2
 
 
 class ControllerStatus(ctypes.Structure):
@@ -248,7 +251,7 @@ class ControllerStatus(ctypes.Structure):
     160    compute_ns_max      u64      largest compute time so far
     168    wake_latency_ns_max u64      largest wake-up latency so far
     176    mode                u32      mode of the last command (0 Run, 1 Hold)
-    180    controller          u32      0 AHC, 1 CTC
+    180    controller          u32      0 AHC, 1 CTC, 2 TDE
     184    hold_reason         u32      ``HOLD_*`` bits of the last cycle, 0 in Run
     188    _pad                u32      0
     ====== =================== ======== ==========================================
@@ -271,7 +274,7 @@ class ControllerStatus(ctypes.Structure):
     * ``compute_ns_max``: largest compute time so far [ns].
     * ``wake_latency_ns_max``: largest wake-up latency so far [ns].
     * ``mode``: mode of the last command.
-    * ``controller``: ``CONTROLLER_AHC`` or ``CONTROLLER_CTC``.
+    * ``controller``: ``CONTROLLER_AHC``, ``CONTROLLER_CTC`` or ``CONTROLLER_TDE``.
     * ``hold_reason``: ``HOLD_*`` bits of the last cycle, 0 in Run.
     * ``_pad``: explicit padding, always 0.
     """

@@ -193,6 +193,8 @@ pub const HOLD_SHUTDOWN: u32 = 1 << 7;
 pub const CONTROLLER_AHC: u32 = 0;
 /// `ControllerStatus.controller`: computed-torque baseline.
 pub const CONTROLLER_CTC: u32 = 1;
+/// `ControllerStatus.controller`: time-delay estimation baseline.
+pub const CONTROLLER_TDE: u32 = 2;
 
 /// Low-rate status of the controller for monitors
 /// (type name `omm::ControllerStatus.v1`, 192 bytes).
@@ -215,7 +217,7 @@ pub const CONTROLLER_CTC: u32 = 1;
 /// | 160 | compute_ns_max | u64 | largest compute time so far |
 /// | 168 | wake_latency_ns_max | u64 | largest wake-up latency so far |
 /// | 176 | mode | u32 | mode of the last command (0 Run, 1 Hold) |
-/// | 180 | controller | u32 | 0 AHC, 1 CTC |
+/// | 180 | controller | u32 | 0 AHC, 1 CTC, 2 TDE |
 /// | 184 | hold_reason | u32 | `HOLD_*` bits of the last cycle, 0 in Run |
 /// | 188 | _pad | u32 | 0 |
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -254,7 +256,7 @@ pub struct ControllerStatus {
     pub wake_latency_ns_max: u64,
     /// Mode of the last command.
     pub mode: u32,
-    /// [`CONTROLLER_AHC`] or [`CONTROLLER_CTC`].
+    /// [`CONTROLLER_AHC`], [`CONTROLLER_CTC`] or [`CONTROLLER_TDE`].
     pub controller: u32,
     /// `HOLD_*` bits of the last cycle, 0 in Run.
     pub hold_reason: u32,

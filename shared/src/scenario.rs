@@ -136,6 +136,10 @@ pub struct ArmFriction {
     pub gain: [f64; 3],
     /// Per-joint Coulomb offset (paper: 0.5, 0.3, 0.2); finite, ≥ 0.
     pub offset: [f64; 3],
+    /// Viscous friction `b_i θ̇_i` added to `Δ2` [N·m·s/rad] (default 0, the
+    /// paper has none); finite, 0..=1e3.
+    #[serde(default)]
+    pub viscous: [f64; 3],
 }
 
 impl ArmFriction {
@@ -145,6 +149,7 @@ impl ArmFriction {
             scale: 5.0,
             gain: [0.5, 0.3, 0.2],
             offset: [0.5, 0.3, 0.2],
+            viscous: [0.0; 3],
         }
     }
 
@@ -154,10 +159,11 @@ impl ArmFriction {
             scale: 0.0,
             gain: [0.0; 3],
             offset: [0.0; 3],
+            viscous: [0.0; 3],
         }
     }
 
-    /// `Δ2(θ̇)` [N·m]; `sgn(0) = 0`.
+    /// `Δ2(θ̇)` [N·m] (plus the viscous term `b_i θ̇_i`); `sgn(0) = 0`.
     #[inline]
     pub fn torque(&self, arm_rates: &[f64; 3]) -> [f64; 3] {
         core::array::from_fn(|i| {
@@ -170,6 +176,7 @@ impl ArmFriction {
                 0.0
             };
             self.scale * self.gain[i] * sgn * (self.offset[i] + (-w.abs()).exp())
+                + self.viscous[i] * w
         })
     }
 }
@@ -373,6 +380,46 @@ pub struct RbfSpec {
     /// Cut-off of the first-order filter on the `q̈2` difference estimate [Hz] (default 30); finite, > 0.
     #[serde(default = "RbfSpec::default_accel_filter")]
     pub accel_filter_hz: f64,
+    /// What the network reads as `z` (default `measured`, the paper's
+    /// `[q2, q̇2, q̈2]`; `desired` reads `[q2d, q̇2d, q̈2d]`, free of sensor noise).
+    #[serde(default)]
+    pub input: RbfInput,
+    /// Where the centres lie (default `diagonal`, the paper-era layout).
+    #[serde(default)]
+    pub centres: CentreLayout,
+    /// Cut-off of a first-order filter on `ė2` in the learning signal
+    /// `Bᵀ P x` [Hz]; 0 = off (default, the paper's law); 0 or up to the Nyquist rate.
+    #[serde(default)]
+    pub error_filter_hz: f64,
+    /// Dead zone of the learning law: no adaptation while `‖Bᵀ P x‖ ≤ dead_zone`,
+    /// and `γ` scaled by `1 − dead_zone/‖Bᵀ P x‖` above it [rad/s, as `BᵀPx`];
+    /// 0 = off (default); finite, 0..=1e6.
+    #[serde(default)]
+    pub dead_zone: f64,
+}
+
+/// The network input `z` (see [`RbfSpec::input`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RbfInput {
+    /// `[q2, q̇2, q̈2]` measured, `q̈2` a filtered difference (the paper).
+    #[default]
+    Measured,
+    /// `[q2d, q̇2d, q̈2d]` of the desired trajectory.
+    Desired,
+}
+
+/// The layout of the RBF centres (see [`RbfSpec::centres`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CentreLayout {
+    /// `c_j = v_j · [1, …, 1]`, `v_j` evenly spaced on `[−span, span]`: every
+    /// centre on the diagonal, so `φ` sees `z̃` only through `Σ z̃` and `‖z̃‖²`.
+    #[default]
+    Diagonal,
+    /// A Halton sequence (bases 2, 3, 5, … 23) filling the box `[−span, span]⁹`,
+    /// so `φ` depends on every input component.
+    Halton,
 }
 
 impl RbfSpec {
@@ -407,6 +454,10 @@ impl Default for RbfSpec {
             sigma_mod: 0.0,
             w_max: 0.0,
             accel_filter_hz: Self::default_accel_filter(),
+            input: RbfInput::Measured,
+            centres: CentreLayout::Diagonal,
+            error_filter_hz: 0.0,
+            dead_zone: 0.0,
         }
     }
 }
@@ -420,23 +471,62 @@ pub enum ControllerKind {
     Ahc,
     /// Computed-torque baseline (eq. 14), no compensation.
     Ctc,
+    /// Time-delay estimation control:
+    /// `τ = M̄ (q̈2d + kd2 ė2 + kp2 e2) + τ(t−L) − M̄ q̈2(t−L)`.
+    Tde,
 }
 
 impl ControllerKind {
-    /// `"ahc"` or `"ctc"`.
+    /// Every kind, in report order.
+    pub const ALL: [Self; 3] = [Self::Ctc, Self::Tde, Self::Ahc];
+
+    /// `"ahc"`, `"ctc"` or `"tde"`.
     pub fn name(&self) -> &'static str {
         match self {
             Self::Ahc => "ahc",
             Self::Ctc => "ctc",
+            Self::Tde => "tde",
         }
     }
 
-    /// Parses `ahc` / `ctc`.
+    /// Parses `ahc` / `ctc` / `tde`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "ahc" | "AHC" => Some(Self::Ahc),
             "ctc" | "CTC" => Some(Self::Ctc),
+            "tde" | "TDE" => Some(Self::Tde),
             _ => None,
+        }
+    }
+}
+
+/// Time-delay estimation control (`--controller tde`), the stronger
+/// baseline. `L` is one control period: `τ(t−L)` is the previous command and
+/// `q̈2(t−L)` the backward difference of the last two measured `q̇2`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TdeSpec {
+    /// Constant diagonal inertia estimate `M̄` [kg·m²] (default
+    /// `[0.05, 0.05, 0.01]`); finite, 1e-6..=1e3.
+    #[serde(default = "TdeSpec::default_mbar")]
+    pub mbar: [f64; 3],
+    /// Cut-off of a first-order filter on the `q̈2(t−L)` difference [Hz];
+    /// 0 = off (default, the plain law); 0 or up to the Nyquist rate.
+    #[serde(default)]
+    pub accel_filter_hz: f64,
+}
+
+impl TdeSpec {
+    fn default_mbar() -> [f64; 3] {
+        [0.05, 0.05, 0.01]
+    }
+}
+
+impl Default for TdeSpec {
+    fn default() -> Self {
+        Self {
+            mbar: Self::default_mbar(),
+            accel_filter_hz: 0.0,
         }
     }
 }
@@ -459,6 +549,9 @@ pub struct ControllerSpec {
     /// The RBF network.
     #[serde(default)]
     pub rbf: RbfSpec,
+    /// The TDE baseline.
+    #[serde(default)]
+    pub tde: TdeSpec,
     /// Arm torque limit `|τ_i| ≤ torque_limit_i` [N·m]; 0 = off (default); finite, ≥ 0.
     #[serde(default)]
     pub torque_limit: [f64; 3],
@@ -482,6 +575,7 @@ impl ControllerSpec {
             kd2: GainSpec::Scalar(8.0),
             q: GainSpec::Scalar(50.0),
             rbf: RbfSpec::default(),
+            tde: TdeSpec::default(),
             torque_limit: [0.0; 3],
             wheel_rate_limit: 0.0,
         }
@@ -498,6 +592,126 @@ pub enum ServoModel {
     /// The platform rate follows `J0⁺ u1` through a first-order lag of
     /// bandwidth `servo_bandwidth_hz` per axis.
     FirstOrder,
+}
+
+/// How the simulated drives report joint and wheel rates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum RateSensing {
+    /// The true rate plus Gaussian noise (`arm_rate_noise`, `wheel_rate_noise`;
+    /// default 0 = exact rates).
+    #[default]
+    Ideal,
+    /// The backward difference of the last two reported (quantised) positions
+    /// over one period, as a drive computes it.
+    Difference,
+}
+
+/// The simulated robot's sensors (`[plant.sensors]`). The defaults are ideal
+/// sensors (the paper).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SensorSpec {
+    /// Arm joint encoders [counts/rev]: positions reported as multiples of
+    /// `2π/arm_counts_per_rev`; 0 = exact (default); 0 or 4..=2^40.
+    #[serde(default)]
+    pub arm_counts_per_rev: u64,
+    /// Wheel (rolling and steering) encoders [counts/rev]; 0 = exact
+    /// (default); 0 or 4..=2^40.
+    #[serde(default)]
+    pub wheel_counts_per_rev: u64,
+    /// How joint and wheel rates are obtained (default `ideal`).
+    #[serde(default)]
+    pub rate: RateSensing,
+    /// Standard deviation of the noise on arm rates when `rate = "ideal"`
+    /// [rad/s] (default 0); finite, 0..=1e3.
+    #[serde(default)]
+    pub arm_rate_noise: f64,
+    /// Standard deviation of the noise on wheel rates when `rate = "ideal"`
+    /// [rad/s] (default 0); finite, 0..=1e3.
+    #[serde(default)]
+    pub wheel_rate_noise: f64,
+    /// Standard deviation of the platform pose measurement noise on
+    /// `[x, y, θb]` [m, m, rad] (default 0); finite, 0..=1.
+    #[serde(default)]
+    pub pose_noise: [f64; 3],
+    /// Standard deviation of the noise on the platform rates `[ẋ, ẏ, θ̇b]`
+    /// [m/s, m/s, rad/s] (default 0); finite, 0..=10.
+    #[serde(default)]
+    pub platform_rate_noise: [f64; 3],
+    /// Measurement delay [periods]: each state reports the robot as it was
+    /// this many periods earlier (default 0); 0..=16.
+    #[serde(default)]
+    pub delay_periods: usize,
+    /// Seed of the noise generator (default 1); any u64.
+    #[serde(default = "SensorSpec::default_seed")]
+    pub seed: u64,
+}
+
+impl SensorSpec {
+    /// Longest delay in periods (sensors and actuators).
+    pub const MAX_DELAY: usize = 16;
+
+    fn default_seed() -> u64 {
+        1
+    }
+
+    /// Ideal sensors (the paper).
+    pub const fn ideal() -> Self {
+        Self {
+            arm_counts_per_rev: 0,
+            wheel_counts_per_rev: 0,
+            rate: RateSensing::Ideal,
+            arm_rate_noise: 0.0,
+            wheel_rate_noise: 0.0,
+            pose_noise: [0.0; 3],
+            platform_rate_noise: [0.0; 3],
+            delay_periods: 0,
+            seed: 1,
+        }
+    }
+}
+
+impl Default for SensorSpec {
+    fn default() -> Self {
+        Self::ideal()
+    }
+}
+
+/// The simulated robot's actuators (`[plant.actuators]`). The defaults are
+/// ideal actuators (the paper).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActuatorSpec {
+    /// Actuation delay [periods]: a command acts this many periods after it
+    /// is received (default 0); 0..=16.
+    #[serde(default)]
+    pub delay_periods: usize,
+    /// Arm torque saturation `|τ_i| ≤ arm_torque_limit_i` [N·m]; 0 = none
+    /// (default); finite, 0..=1e6.
+    #[serde(default)]
+    pub arm_torque_limit: [f64; 3],
+    /// Wheel-rate saturation, each wheel servo clamps its command to
+    /// `±wheel_rate_limit` [rad/s]; 0 = none (default); finite, 0..=1e6.
+    #[serde(default)]
+    pub wheel_rate_limit: f64,
+}
+
+impl ActuatorSpec {
+    /// Ideal actuators (the paper).
+    pub const fn ideal() -> Self {
+        Self {
+            delay_periods: 0,
+            arm_torque_limit: [0.0; 3],
+            wheel_rate_limit: 0.0,
+        }
+    }
+}
+
+impl Default for ActuatorSpec {
+    fn default() -> Self {
+        Self::ideal()
+    }
 }
 
 /// Plant section: the simulated actual robot.
@@ -517,9 +731,16 @@ pub struct PlantSpec {
     /// Bandwidth of the first-order platform servo [Hz] (default 20); finite, 0.1..=1000.
     #[serde(default = "PlantSpec::default_bandwidth")]
     pub servo_bandwidth_hz: f64,
-    /// RK4 substeps within each command hold (default 4, i.e. 0.25 ms at 1 kHz); 1..=1000.
+    /// RK4 substeps within each command hold (default 1, i.e. one 1 ms step at
+    /// 1 kHz; the accuracy test compares it with 256); 1..=1000.
     #[serde(default = "PlantSpec::default_substeps")]
     pub substeps: usize,
+    /// Sensor models (default ideal).
+    #[serde(default)]
+    pub sensors: SensorSpec,
+    /// Actuator models (default ideal).
+    #[serde(default)]
+    pub actuators: ActuatorSpec,
 }
 
 impl PlantSpec {
@@ -533,7 +754,7 @@ impl PlantSpec {
         20.0
     }
     fn default_substeps() -> usize {
-        4
+        1
     }
 
     /// Section IV plant.
@@ -545,6 +766,8 @@ impl PlantSpec {
             servo: Self::default_servo(),
             servo_bandwidth_hz: Self::default_bandwidth(),
             substeps: Self::default_substeps(),
+            sensors: SensorSpec::ideal(),
+            actuators: ActuatorSpec::ideal(),
         }
     }
 }
@@ -693,7 +916,15 @@ impl Scenario {
         range("controller.rbf.centre_span", r.centre_span, 0.0, 1e6, "")?;
         range("controller.rbf.width", r.width, 1e-6, 1e6, "")?;
         range("controller.rbf.gamma", r.gamma, 1e-12, 1e9, "")?;
-        range("controller.rbf.sigma_mod", r.sigma_mod, 0.0, 1e6, "1/s")?;
+        // The Euler step of the leak multiplies Ŵ by 1 − σ·dt each period:
+        // beyond 1/period_s it would flip the weights' sign every step.
+        range(
+            "controller.rbf.sigma_mod",
+            r.sigma_mod,
+            0.0,
+            1.0 / self.period_s,
+            "1/s (up to 1/period_s, where the leak factor 1 − σ·dt reaches 0)",
+        )?;
         range("controller.rbf.w_max", r.w_max, 0.0, 1e12, "")?;
         range(
             "controller.rbf.accel_filter_hz",
@@ -702,6 +933,23 @@ impl Scenario {
             0.5 / self.period_s,
             "Hz (up to the Nyquist rate 1/(2·period_s))",
         )?;
+        let nyquist = 0.5 / self.period_s;
+        let optional_hz = |field: &str, v: f64| {
+            if v == 0.0 || (v.is_finite() && v >= 1e-3 && v <= nyquist) {
+                Ok(())
+            } else {
+                Err(ScenarioError::invalid(
+                    field,
+                    format!("= {v} must be 0 (off) or in [0.001, {nyquist}] Hz (the Nyquist rate 1/(2·period_s))"),
+                ))
+            }
+        };
+        optional_hz("controller.rbf.error_filter_hz", r.error_filter_hz)?;
+        range("controller.rbf.dead_zone", r.dead_zone, 0.0, 1e6, "rad/s")?;
+        for (i, v) in c.tde.mbar.iter().enumerate() {
+            range(&format!("controller.tde.mbar[{i}]"), *v, 1e-6, 1e3, "kg·m²")?;
+        }
+        optional_hz("controller.tde.accel_filter_hz", c.tde.accel_filter_hz)?;
         for (i, v) in c.torque_limit.iter().enumerate() {
             range(
                 &format!("controller.torque_limit[{i}]"),
@@ -750,6 +998,58 @@ impl Scenario {
             1000.0,
             "Hz",
         )?;
+        for (i, v) in p.friction.viscous.iter().enumerate() {
+            range(
+                &format!("plant.friction.viscous[{i}]"),
+                *v,
+                0.0,
+                1e3,
+                "N·m·s/rad",
+            )?;
+        }
+        let se = &p.sensors;
+        let counts = |field: &str, v: u64| {
+            if v == 0 || (4..=1u64 << 40).contains(&v) {
+                Ok(())
+            } else {
+                Err(ScenarioError::invalid(
+                    field,
+                    format!("= {v} must be 0 (exact) or in [4, 2^40] counts/rev"),
+                ))
+            }
+        };
+        counts("plant.sensors.arm_counts_per_rev", se.arm_counts_per_rev)?;
+        counts("plant.sensors.wheel_counts_per_rev", se.wheel_counts_per_rev)?;
+        range("plant.sensors.arm_rate_noise", se.arm_rate_noise, 0.0, 1e3, "rad/s")?;
+        range("plant.sensors.wheel_rate_noise", se.wheel_rate_noise, 0.0, 1e3, "rad/s")?;
+        for i in 0..3 {
+            range(&format!("plant.sensors.pose_noise[{i}]"), se.pose_noise[i], 0.0, 1.0, "m or rad")?;
+            range(
+                &format!("plant.sensors.platform_rate_noise[{i}]"),
+                se.platform_rate_noise[i],
+                0.0,
+                10.0,
+                "m/s or rad/s",
+            )?;
+        }
+        let max_delay = SensorSpec::MAX_DELAY;
+        if se.delay_periods > max_delay {
+            return Err(ScenarioError::invalid(
+                "plant.sensors.delay_periods",
+                format!("= {} must be in [0, {max_delay}] periods", se.delay_periods),
+            ));
+        }
+        let a = &p.actuators;
+        if a.delay_periods > max_delay {
+            return Err(ScenarioError::invalid(
+                "plant.actuators.delay_periods",
+                format!("= {} must be in [0, {max_delay}] periods", a.delay_periods),
+            ));
+        }
+        for (i, v) in a.arm_torque_limit.iter().enumerate() {
+            range(&format!("plant.actuators.arm_torque_limit[{i}]"), *v, 0.0, 1e6, "N·m")?;
+        }
+        range("plant.actuators.wheel_rate_limit", a.wheel_rate_limit, 0.0, 1e6, "rad/s")?;
         if p.substeps == 0 || p.substeps > 1000 {
             return Err(ScenarioError::invalid(
                 "plant.substeps",

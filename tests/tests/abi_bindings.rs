@@ -166,6 +166,7 @@ fn abi_constants() -> Vec<(&'static str, u64)> {
         HOLD_SHUTDOWN,
         CONTROLLER_AHC,
         CONTROLLER_CTC,
+        CONTROLLER_TDE,
         MAX_ROBOT_NAME_LEN;
         qos: HISTORY_SIZE,
         SUBSCRIBER_BUFFER,
