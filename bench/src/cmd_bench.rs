@@ -812,6 +812,8 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         started.elapsed().as_secs_f64()
     );
 
+    benchkit::simspeed::report(&dir, args.duration).map_err(CliError::msg)?;
+
     let report = build_report(&args, &plan, &agg, notes, failures.clone(), dma_note);
     write_outputs(&args, &plan, &agg, &report)?;
     if failures.is_empty() {

@@ -30,10 +30,20 @@ pub struct Args {
     /// Use the learning law as printed in eq. (30) (wrong sign; for comparison only).
     #[arg(long)]
     printed_learning_law: bool,
+    /// Run a sweep file (`bench/sweeps/*.toml`: a scenario, controllers and
+    /// rows of field overrides) and print its Markdown table; the other
+    /// options are ignored.
+    #[arg(long, value_name = "FILE")]
+    sweep: Option<PathBuf>,
 }
 
 /// Runs the simulation(s) and writes the outputs.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    if let Some(file) = &args.sweep {
+        let table = omm_bench::sweep::run(file).map_err(|e| CliError::arg("--sweep", e))?;
+        print!("{table}");
+        return Ok(ExitCode::SUCCESS);
+    }
     let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
     let kinds: Vec<ControllerKind> = match args.controller.as_str() {
         "both" => vec![ControllerKind::Ahc, ControllerKind::Ctc],

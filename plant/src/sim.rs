@@ -422,6 +422,21 @@ impl SimPlant {
         self.samples[self.head] = next;
     }
 
+    /// `n` classic RK4 steps over one period from `x0` under `u` into `self.x`.
+    fn rk4(&mut self, x0: &X, u: &Actuation, ideal: bool, n: usize) {
+        let h = self.period_s / n as f64;
+        let mut x = *x0;
+        for k in 0..n {
+            let t = self.time_s + k as f64 * h;
+            let k1 = self.deriv(t, &x, u, ideal);
+            let k2 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k1), u, ideal);
+            let k3 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k2), u, ideal);
+            let k4 = self.deriv(t + h, &(x + h * k3), u, ideal);
+            x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        }
+        self.x = x;
+    }
+
     /// Integrates one period under `u`.
     fn integrate(&mut self, u: &Actuation) {
         let u = &*u;
@@ -446,16 +461,8 @@ impl SimPlant {
                 self.x[9 + i] += dv2[i];
             }
         }
-        let h = self.period_s / self.substeps as f64;
-        for k in 0..self.substeps {
-            let t = self.time_s + k as f64 * h;
-            let x = self.x;
-            let k1 = self.deriv(t, &x, u, ideal);
-            let k2 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k1), u, ideal);
-            let k3 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k2), u, ideal);
-            let k4 = self.deriv(t + h, &(x + h * k3), u, ideal);
-            self.x = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-        }
+        let x0 = self.x;
+        self.rk4(&x0, u, ideal, self.substeps);
         self.steps += 1;
         self.time_s = self.steps as f64 * self.period_s;
         self.last_actuation = *u;
@@ -465,6 +472,7 @@ impl SimPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use core::f64::consts::PI;
     use omm_shared::scenario::Scenario;
 
     fn plant(servo: ServoModel) -> SimPlant {
@@ -540,6 +548,243 @@ mod tests {
             assert_eq!(qd[i], 0.0);
         }
         assert!((q[3] - q0[3]).abs() > 0.1, "the arm did move");
+    }
+
+    fn sensed(s: &Scenario) -> SimPlant {
+        SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap()
+    }
+
+    const PUSH: Actuation = Actuation {
+        wheel_rate: [5.0, 1.0, -3.0, 0.5, 2.0, -1.0],
+        arm_torque: [4.0, -3.0, 1.0],
+    };
+
+    #[test]
+    fn encoders_report_multiples_of_their_step_below_the_true_angle() {
+        let mut s = Scenario::paper();
+        s.plant.sensors.arm_counts_per_rev = 1 << 16;
+        s.plant.sensors.wheel_counts_per_rev = 1 << 10;
+        let mut p = sensed(&s);
+        let (arm, wheel) = (2.0 * PI / 65536.0, 2.0 * PI / 1024.0);
+        for k in 0..300 {
+            p.step(&PUSH);
+            let m = p.state();
+            for i in 3..6 {
+                let n = m.q[i] / arm;
+                assert!((n - n.round()).abs() < 1e-6, "k={k} θ{}: {n}", i - 2);
+                let d = p.q()[i] - m.q[i];
+                assert!((0.0..arm).contains(&d), "k={k}: {d}");
+            }
+            for i in 0..6 {
+                let d = p.x[12 + i] - m.wheel[i];
+                assert!((0.0..wheel).contains(&d), "wheel {i}: {d}");
+            }
+            // The platform pose is not an encoder: exact without pose noise.
+            assert_eq!(&m.q[..3], &p.q()[..3]);
+            // Rates stay ideal unless differenced.
+            assert_eq!(m.qd, p.qd());
+        }
+    }
+
+    #[test]
+    fn differenced_rates_are_the_backward_difference_of_reported_angles() {
+        let mut s = Scenario::paper();
+        s.plant.sensors.arm_counts_per_rev = 1 << 16;
+        s.plant.sensors.wheel_counts_per_rev = 1 << 16;
+        s.plant.sensors.rate = RateSensing::Difference;
+        let mut p = sensed(&s);
+        let mut prev = p.state();
+        for _ in 0..200 {
+            p.step(&PUSH);
+            let m = p.state();
+            for i in 3..6 {
+                let expect = (m.q[i] - prev.q[i]) / s.period_s;
+                assert!((m.qd[i] - expect).abs() < 1e-9);
+            }
+            for i in 0..6 {
+                let expect = (m.wheel[i] - prev.wheel[i]) / s.period_s;
+                assert!((m.wheel_rate[i] - expect).abs() < 1e-9);
+            }
+            prev = m;
+        }
+        // One count of rate is step/period: 2π/65536 per ms ≈ 0.096 rad/s.
+        let quantum = 2.0 * PI / 65536.0 / s.period_s;
+        let n = prev.qd[3] / quantum;
+        assert!((n - n.round()).abs() < 1e-6, "{n}");
+    }
+
+    #[test]
+    fn measurement_delay_reports_the_state_of_n_periods_ago() {
+        let mut s = Scenario::paper();
+        let mut ideal = sensed(&s);
+        s.plant.sensors.delay_periods = 3;
+        let mut late = sensed(&s);
+        let mut history = vec![ideal.state()];
+        for k in 1..50usize {
+            ideal.step(&PUSH);
+            late.step(&PUSH);
+            history.push(ideal.state());
+            let m = late.state();
+            let then = &history[k.saturating_sub(3)];
+            assert_eq!(m.q, then.q, "k={k}");
+            assert_eq!(m.qd, then.qd);
+            assert_eq!(m.wheel_rate, then.wheel_rate);
+            // Stamped now: the controller is not told about the delay.
+            assert_eq!(m.sim_time_ns, history[k].sim_time_ns);
+        }
+    }
+
+    #[test]
+    fn actuation_delay_applies_each_command_n_periods_later() {
+        let mut s = Scenario::paper();
+        let mut ideal = sensed(&s);
+        s.plant.actuators.delay_periods = 2;
+        let mut late = sensed(&s);
+        let cmd = |k: usize| Actuation {
+            wheel_rate: [k as f64 * 0.1; 6],
+            arm_torque: [(k as f64 * 0.3).sin(), 1.0, -(k as f64) * 0.01],
+        };
+        // The delayed plant gets cmd(k) at period k; the ideal one gets
+        // cmd(k − 2) (the safe state for k < 2).
+        for k in 0..100 {
+            late.step(&cmd(k));
+            ideal.step(&if k >= 2 { cmd(k - 2) } else { Actuation::SAFE });
+            assert_eq!(late.last_applied(), ideal.last_applied(), "k={k}");
+            assert_eq!(late.q(), ideal.q(), "k={k}");
+        }
+    }
+
+    #[test]
+    fn saturation_clamps_arm_torque_and_each_wheel_rate() {
+        let mut s = Scenario::paper();
+        let mut ideal = sensed(&s);
+        s.plant.actuators.arm_torque_limit = [2.0, 0.0, 0.5];
+        s.plant.actuators.wheel_rate_limit = 1.5;
+        let mut limited = sensed(&s);
+        let clamped = Actuation {
+            wheel_rate: [1.5, 1.0, -1.5, 0.5, 1.5, -1.0],
+            arm_torque: [2.0, -3.0, 0.5],
+        };
+        for _ in 0..100 {
+            limited.step(&PUSH);
+            ideal.step(&clamped);
+            assert_eq!(limited.last_applied(), &clamped);
+            assert_eq!(limited.q(), ideal.q());
+        }
+    }
+
+    #[test]
+    fn rate_and_pose_noise_have_the_configured_spread() {
+        let mut s = Scenario::paper();
+        s.plant.sensors.arm_rate_noise = 0.2;
+        s.plant.sensors.pose_noise = [0.01, 0.0, 0.001];
+        let mut p = sensed(&s);
+        let n = 4000;
+        let (mut sum_sq_rate, mut sum_sq_x, mut sum_sq_th) = (0.0, 0.0, 0.0);
+        for _ in 0..n {
+            p.step(&Actuation::SAFE);
+            let m = p.state();
+            sum_sq_rate += (m.qd[4] - p.qd()[4]).powi(2);
+            sum_sq_x += (m.q[0] - p.q()[0]).powi(2);
+            sum_sq_th += (m.q[2] - p.q()[2]).powi(2);
+            assert_eq!(m.q[1], p.q()[1], "no noise on y");
+        }
+        let std = |ss: f64| (ss / n as f64).sqrt();
+        assert!((std(sum_sq_rate) / 0.2 - 1.0).abs() < 0.05, "{}", std(sum_sq_rate));
+        assert!((std(sum_sq_x) / 0.01 - 1.0).abs() < 0.05);
+        assert!((std(sum_sq_th) / 0.001 - 1.0).abs() < 0.05);
+    }
+
+    #[test]
+    fn viscous_friction_adds_b_times_the_rate() {
+        let mut f = ArmFriction::none();
+        f.viscous = [0.5, 0.0, 2.0];
+        assert_eq!(f.torque(&[2.0, 3.0, -1.0]), [1.0, 0.0, -2.0]);
+        let paper = ArmFriction::paper().torque(&[0.7, -0.2, 0.1]);
+        f = ArmFriction::paper();
+        f.viscous = [1.0; 3];
+        let both = f.torque(&[0.7, -0.2, 0.1]);
+        for (i, w) in [0.7, -0.2, 0.1].iter().enumerate() {
+            assert!((both[i] - paper[i] - w).abs() < 1e-15);
+        }
+    }
+
+    /// The true arm angles of a CTC closed loop on `s` with `substeps`, and
+    /// the RMS arm tracking error over `t ≥ s.settle_s`.
+    fn closed_loop_arm(s: &Scenario, substeps: usize, seconds: f64) -> (Vec<[f64; 3]>, [f64; 3]) {
+        let mut s = s.clone();
+        s.plant.substeps = substeps;
+        let mut p = sensed(&s);
+        let model = Model::new(&omm_shared::RobotParams::nominal());
+        let mut data = ModelData::new();
+        let mut out = Vec::new();
+        let (mut sum_sq, mut n) = ([0.0; 3], 0usize);
+        for _ in 0..(seconds / s.period_s) as usize {
+            // CTC of eq. (14) with the nominal model, inline (the controller
+            // crate depends on this one, not the other way round).
+            let st = p.state();
+            let t = st.sim_time_ns as f64 * 1e-9;
+            let d = s.trajectory.eval(t);
+            let (q, qd) = (Vector6::from(st.q), Vector6::from(st.qd));
+            model.mass_and_bias_mut(&q, &qd, &mut data);
+            let e = Vector6::from(d.q) - q;
+            let ed = Vector6::from(d.qd) - qd;
+            let a = Vector6::from_fn(|i, _| d.qdd[i] + if i < 3 { 5.0 * ed[i] } else { 8.0 * ed[i] + 19.0 * e[i] });
+            let tau = (data.m * a + data.bias).fixed_rows::<3>(3).into_owned();
+            let j0 = wheel_jacobian(&p.wheels, q[2], &[st.wheel[1], st.wheel[3], st.wheel[5]]);
+            let v1 = Vector3::from_fn(|i, _| d.qd[i] + 5.0 * e[i]);
+            p.step(&Actuation {
+                wheel_rate: (j0 * v1).into(),
+                arm_torque: tau.into(),
+            });
+            out.push([p.q()[3], p.q()[4], p.q()[5]]);
+            if p.time_s() >= s.settle_s {
+                let d = s.trajectory.eval(p.time_s());
+                for i in 0..3 {
+                    sum_sq[i] += (d.q[3 + i] - p.q()[3 + i]).powi(2);
+                }
+                n += 1;
+            }
+        }
+        (out, sum_sq.map(|v| (v / n as f64).sqrt()))
+    }
+
+    #[test]
+    fn one_rk4_step_matches_a_fine_integration() {
+        // The default (one RK4 step per 1 ms period) against 256 substeps,
+        // over 20 s of the paper scenario's CTC closed loop.
+        //
+        // Smooth dynamics (d2 kept, no Coulomb term): RK4 is fourth order
+        // (measured: 4 substeps are 4⁴ times closer than 1). The largest
+        // difference falls in the start-up transient, when the platform
+        // servo accelerates at ~4000 m/s² against an arm 1 rad off its
+        // trajectory; after settling it is tiny.
+        let mut smooth = Scenario::paper();
+        smooth.plant.friction = ArmFriction::none();
+        let (coarse, _) = closed_loop_arm(&smooth, 1, 20.0);
+        let (fine, _) = closed_loop_arm(&smooth, 256, 20.0);
+        let diff = |from: usize| {
+            coarse[from..]
+                .iter()
+                .zip(&fine[from..])
+                .flat_map(|(c, f)| (0..3).map(move |i| (c[i] - f[i]).abs()))
+                .fold(0.0, f64::max)
+        };
+        assert!(diff(0) < 2e-3, "smooth: largest arm-angle difference {} rad", diff(0));
+        assert!(diff(10_000) < 1e-5, "smooth, t ≥ 10 s: {} rad", diff(10_000));
+        // With the paper's Coulomb term, sgn(θ̇) switches inside steps (under
+        // CTC an arm rate changes sign in almost every period: stick-slip
+        // chatter), and every fixed-step method drops to first order there.
+        // What the simulator reports — the RMS tracking error after settling
+        // — agrees within 10% (measured 6% on θ1; the former default of 4
+        // substeps is first order there too).
+        let paper = Scenario::paper();
+        let (_, rms_coarse) = closed_loop_arm(&paper, 1, 20.0);
+        let (_, rms_fine) = closed_loop_arm(&paper, 256, 20.0);
+        for i in 0..3 {
+            let rel = (rms_coarse[i] / rms_fine[i] - 1.0).abs();
+            assert!(rel < 0.10, "θ{}: RMS {} vs {} (fine)", i + 1, rms_coarse[i], rms_fine[i]);
+        }
     }
 
     #[test]

@@ -1200,6 +1200,35 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("plant.params"));
+        // σ-modification is bounded by the period: 1 − σ·dt must stay ≥ 0.
+        let mut s = Scenario::paper();
+        s.controller.rbf.sigma_mod = 1001.0;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("controller.rbf.sigma_mod") && e.contains("1/period_s"),
+            "{e}"
+        );
+        s.controller.rbf.sigma_mod = 1000.0;
+        s.validate().unwrap();
+        s.period_s = 0.01;
+        s.controller.rbf.accel_filter_hz = 10.0;
+        s.controller.rbf.sigma_mod = 101.0;
+        assert!(s.validate().is_err());
+        // Sensor and actuator fields are checked with their ranges.
+        let mut s = Scenario::paper();
+        s.plant.sensors.arm_counts_per_rev = 2;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("plant.sensors.arm_counts_per_rev") && e.contains("[4, 2^40]"), "{e}");
+        let mut s = Scenario::paper();
+        s.plant.actuators.delay_periods = 17;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("plant.actuators.delay_periods") && e.contains("[0, 16]"), "{e}");
+        let mut s = Scenario::paper();
+        s.plant.actuators.arm_torque_limit[1] = -1.0;
+        assert!(s.validate().unwrap_err().to_string().contains("arm_torque_limit[1]"));
+        let mut s = Scenario::paper();
+        s.controller.tde.mbar[2] = 0.0;
+        assert!(s.validate().unwrap_err().to_string().contains("controller.tde.mbar[2]"));
         let text = toml::to_string(&Scenario::paper()).unwrap();
         let back = Scenario::from_toml_str(&text, "s.toml").unwrap();
         assert_eq!(back, Scenario::paper());
@@ -1216,6 +1245,15 @@ mod tests {
 #[cfg(test)]
 mod file_tests {
     use super::*;
+
+    #[test]
+    fn config_realistic_toml_loads_and_keeps_the_paper_ideal_sensors_elsewhere() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/realistic.toml");
+        let s = Scenario::from_toml_file(&path).unwrap();
+        assert_eq!(s.plant.sensors.rate, RateSensing::Difference);
+        assert_eq!(Scenario::paper().plant.sensors, SensorSpec::ideal());
+        assert_eq!(Scenario::paper().plant.actuators, ActuatorSpec::ideal());
+    }
 
     #[test]
     fn config_paper_toml_is_the_built_in_paper_scenario() {

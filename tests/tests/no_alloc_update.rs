@@ -1,6 +1,7 @@
 //! `ArmLaw::update` must not touch the heap: a counting global allocator
-//! (this test binary only) over 10 000+ steps of AHC and CTC, with the
-//! plant simulator in between (its step is real-time safe too).
+//! (this test binary only) over 10 000+ steps of AHC, CTC and TDE, with the
+//! plant simulator in between (its step is real-time safe too), on the
+//! paper scenario and on the realistic one (sensor and actuator models).
 
 use omm_controller::{ArmLaw, LawConfig};
 use omm_plant::{Actuation, SimPlant};
@@ -53,8 +54,11 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn update_and_plant_step_allocate_nothing() {
-    let s = Scenario::paper();
-    for kind in [ControllerKind::Ahc, ControllerKind::Ctc] {
+    let realistic = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/realistic.toml");
+    for (s, kind) in [Scenario::paper(), Scenario::from_toml_file(&realistic).unwrap()]
+        .into_iter()
+        .flat_map(|s| ControllerKind::ALL.map(|k| (s.clone(), k)))
+    {
         let cfg = LawConfig::new(kind, &s.controller, &s.trajectory, s.period_s).unwrap();
         let mut law = ArmLaw::new(cfg).unwrap();
         let mut plant = SimPlant::new(&s.plant, &s.initial, s.period_s).unwrap();

@@ -8,3 +8,4 @@ pub mod machine;
 pub mod plots;
 pub mod procs;
 pub mod report;
+pub mod simspeed;
