@@ -75,7 +75,10 @@ pub fn run(file: &Path) -> Result<String, String> {
     let sweep: Sweep =
         toml::from_str(&text).map_err(|e| format!("{origin}: {}", e.to_string().trim()))?;
     if !(sweep.duration.is_finite() && sweep.duration > 0.0 && sweep.duration <= 1e6) {
-        return Err(format!("{origin}: duration = {} must be in (0, 1e6] s", sweep.duration));
+        return Err(format!(
+            "{origin}: duration = {} must be in (0, 1e6] s",
+            sweep.duration
+        ));
     }
     let kinds = sweep
         .controllers
@@ -99,30 +102,22 @@ pub fn run(file: &Path) -> Result<String, String> {
         toml::from_str::<toml::Value>(&t).map_err(|e| format!("{}: {e}", p.display()))?
     };
     let mut out = String::new();
-    let mut header = String::from("| row |");
-    let mut rule = String::from("|---|");
-    for k in &kinds {
-        for j in 1..=3 {
-            write!(header, " {} θ{j} rms |", k.name().to_uppercase()).unwrap();
-            rule.push_str("---|");
-        }
-        if sweep.max {
-            for j in 1..=3 {
-                write!(header, " {} θ{j} max |", k.name().to_uppercase()).unwrap();
-                rule.push_str("---|");
-            }
-        }
+    let mut header = String::from("| row | controller | θ1 rms | θ2 rms | θ3 rms |");
+    let mut rule = String::from("|---|---|---|---|---|");
+    if sweep.max {
+        header.push_str(" θ1 max | θ2 max | θ3 max |");
+        rule.push_str("---|---|---|");
     }
     writeln!(out, "{header}\n{rule}").unwrap();
     for row in &sweep.row {
         let mut v = base.clone();
         for (path, value) in &row.set {
-            set_path(&mut v, path, value).map_err(|e| format!("{origin}: row '{}': {e}", row.label))?;
+            set_path(&mut v, path, value)
+                .map_err(|e| format!("{origin}: row '{}': {e}", row.label))?;
         }
         let text = toml::to_string(&v).map_err(|e| e.to_string())?;
         let scenario = Scenario::from_toml_str(&text, &format!("{origin} row '{}'", row.label))
             .map_err(|e| e.to_string())?;
-        write!(out, "| {} |", row.label).unwrap();
         for k in &kinds {
             let t: Tracking = simrun::run(
                 &scenario,
@@ -135,16 +130,19 @@ pub fn run(file: &Path) -> Result<String, String> {
                 |_| {},
             )
             .map_err(|e| format!("{origin} row '{}': {e}", row.label))?;
-            for i in 3..6 {
-                write!(out, " {:.2e} |", t.rms_after_settle[i]).unwrap();
-            }
-            if sweep.max {
-                for i in 3..6 {
-                    write!(out, " {:.2e} |", t.max_after_settle[i]).unwrap();
+            write!(out, "| {} | {} |", row.label, k.name().to_uppercase()).unwrap();
+            let cols: &[&[f64; 6]] = if sweep.max {
+                &[&t.rms_after_settle, &t.max_after_settle]
+            } else {
+                &[&t.rms_after_settle]
+            };
+            for c in cols {
+                for v in &c[3..6] {
+                    write!(out, " {v:.2e} |").unwrap();
                 }
             }
+            out.push('\n');
         }
-        out.push('\n');
     }
     Ok(out)
 }

@@ -25,8 +25,7 @@ use crate::law::ArmLaw;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use omm_shared::abi::{
     Command, ControllerStatus, PlantState, CONTROLLER_AHC, CONTROLLER_CTC, CONTROLLER_TDE,
-    HOLD_NON_FINITE,
-    HOLD_SHUTDOWN, MODE_HOLD,
+    HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD,
 };
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};

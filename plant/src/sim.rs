@@ -690,7 +690,11 @@ mod tests {
             assert_eq!(m.q[1], p.q()[1], "no noise on y");
         }
         let std = |ss: f64| (ss / n as f64).sqrt();
-        assert!((std(sum_sq_rate) / 0.2 - 1.0).abs() < 0.05, "{}", std(sum_sq_rate));
+        assert!(
+            (std(sum_sq_rate) / 0.2 - 1.0).abs() < 0.05,
+            "{}",
+            std(sum_sq_rate)
+        );
         assert!((std(sum_sq_x) / 0.01 - 1.0).abs() < 0.05);
         assert!((std(sum_sq_th) / 0.001 - 1.0).abs() < 0.05);
     }
@@ -729,7 +733,14 @@ mod tests {
             model.mass_and_bias_mut(&q, &qd, &mut data);
             let e = Vector6::from(d.q) - q;
             let ed = Vector6::from(d.qd) - qd;
-            let a = Vector6::from_fn(|i, _| d.qdd[i] + if i < 3 { 5.0 * ed[i] } else { 8.0 * ed[i] + 19.0 * e[i] });
+            let a = Vector6::from_fn(|i, _| {
+                d.qdd[i]
+                    + if i < 3 {
+                        5.0 * ed[i]
+                    } else {
+                        8.0 * ed[i] + 19.0 * e[i]
+                    }
+            });
             let tau = (data.m * a + data.bias).fixed_rows::<3>(3).into_owned();
             let j0 = wheel_jacobian(&p.wheels, q[2], &[st.wheel[1], st.wheel[3], st.wheel[5]]);
             let v1 = Vector3::from_fn(|i, _| d.qd[i] + 5.0 * e[i]);
@@ -770,8 +781,16 @@ mod tests {
                 .flat_map(|(c, f)| (0..3).map(move |i| (c[i] - f[i]).abs()))
                 .fold(0.0, f64::max)
         };
-        assert!(diff(0) < 2e-3, "smooth: largest arm-angle difference {} rad", diff(0));
-        assert!(diff(10_000) < 1e-5, "smooth, t ≥ 10 s: {} rad", diff(10_000));
+        assert!(
+            diff(0) < 2e-3,
+            "smooth: largest arm-angle difference {} rad",
+            diff(0)
+        );
+        assert!(
+            diff(10_000) < 1e-5,
+            "smooth, t ≥ 10 s: {} rad",
+            diff(10_000)
+        );
         // With the paper's Coulomb term, sgn(θ̇) switches inside steps (under
         // CTC an arm rate changes sign in almost every period: stick-slip
         // chatter), and every fixed-step method drops to first order there.
@@ -783,7 +802,13 @@ mod tests {
         let (_, rms_fine) = closed_loop_arm(&paper, 256, 20.0);
         for i in 0..3 {
             let rel = (rms_coarse[i] / rms_fine[i] - 1.0).abs();
-            assert!(rel < 0.10, "θ{}: RMS {} vs {} (fine)", i + 1, rms_coarse[i], rms_fine[i]);
+            assert!(
+                rel < 0.10,
+                "θ{}: RMS {} vs {} (fine)",
+                i + 1,
+                rms_coarse[i],
+                rms_fine[i]
+            );
         }
     }
 

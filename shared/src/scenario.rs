@@ -1019,11 +1019,32 @@ impl Scenario {
             }
         };
         counts("plant.sensors.arm_counts_per_rev", se.arm_counts_per_rev)?;
-        counts("plant.sensors.wheel_counts_per_rev", se.wheel_counts_per_rev)?;
-        range("plant.sensors.arm_rate_noise", se.arm_rate_noise, 0.0, 1e3, "rad/s")?;
-        range("plant.sensors.wheel_rate_noise", se.wheel_rate_noise, 0.0, 1e3, "rad/s")?;
+        counts(
+            "plant.sensors.wheel_counts_per_rev",
+            se.wheel_counts_per_rev,
+        )?;
+        range(
+            "plant.sensors.arm_rate_noise",
+            se.arm_rate_noise,
+            0.0,
+            1e3,
+            "rad/s",
+        )?;
+        range(
+            "plant.sensors.wheel_rate_noise",
+            se.wheel_rate_noise,
+            0.0,
+            1e3,
+            "rad/s",
+        )?;
         for i in 0..3 {
-            range(&format!("plant.sensors.pose_noise[{i}]"), se.pose_noise[i], 0.0, 1.0, "m or rad")?;
+            range(
+                &format!("plant.sensors.pose_noise[{i}]"),
+                se.pose_noise[i],
+                0.0,
+                1.0,
+                "m or rad",
+            )?;
             range(
                 &format!("plant.sensors.platform_rate_noise[{i}]"),
                 se.platform_rate_noise[i],
@@ -1047,9 +1068,21 @@ impl Scenario {
             ));
         }
         for (i, v) in a.arm_torque_limit.iter().enumerate() {
-            range(&format!("plant.actuators.arm_torque_limit[{i}]"), *v, 0.0, 1e6, "N·m")?;
+            range(
+                &format!("plant.actuators.arm_torque_limit[{i}]"),
+                *v,
+                0.0,
+                1e6,
+                "N·m",
+            )?;
         }
-        range("plant.actuators.wheel_rate_limit", a.wheel_rate_limit, 0.0, 1e6, "rad/s")?;
+        range(
+            "plant.actuators.wheel_rate_limit",
+            a.wheel_rate_limit,
+            0.0,
+            1e6,
+            "rad/s",
+        )?;
         if p.substeps == 0 || p.substeps > 1000 {
             return Err(ScenarioError::invalid(
                 "plant.substeps",
@@ -1218,17 +1251,31 @@ mod tests {
         let mut s = Scenario::paper();
         s.plant.sensors.arm_counts_per_rev = 2;
         let e = s.validate().unwrap_err().to_string();
-        assert!(e.contains("plant.sensors.arm_counts_per_rev") && e.contains("[4, 2^40]"), "{e}");
+        assert!(
+            e.contains("plant.sensors.arm_counts_per_rev") && e.contains("[4, 2^40]"),
+            "{e}"
+        );
         let mut s = Scenario::paper();
         s.plant.actuators.delay_periods = 17;
         let e = s.validate().unwrap_err().to_string();
-        assert!(e.contains("plant.actuators.delay_periods") && e.contains("[0, 16]"), "{e}");
+        assert!(
+            e.contains("plant.actuators.delay_periods") && e.contains("[0, 16]"),
+            "{e}"
+        );
         let mut s = Scenario::paper();
         s.plant.actuators.arm_torque_limit[1] = -1.0;
-        assert!(s.validate().unwrap_err().to_string().contains("arm_torque_limit[1]"));
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("arm_torque_limit[1]"));
         let mut s = Scenario::paper();
         s.controller.tde.mbar[2] = 0.0;
-        assert!(s.validate().unwrap_err().to_string().contains("controller.tde.mbar[2]"));
+        assert!(s
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("controller.tde.mbar[2]"));
         let text = toml::to_string(&Scenario::paper()).unwrap();
         let back = Scenario::from_toml_str(&text, "s.toml").unwrap();
         assert_eq!(back, Scenario::paper());

@@ -54,10 +54,14 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn update_and_plant_step_allocate_nothing() {
-    let realistic = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/realistic.toml");
-    for (s, kind) in [Scenario::paper(), Scenario::from_toml_file(&realistic).unwrap()]
-        .into_iter()
-        .flat_map(|s| ControllerKind::ALL.map(|k| (s.clone(), k)))
+    let realistic =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/realistic.toml");
+    for (s, kind) in [
+        Scenario::paper(),
+        Scenario::from_toml_file(&realistic).unwrap(),
+    ]
+    .into_iter()
+    .flat_map(|s| ControllerKind::ALL.map(|k| (s.clone(), k)))
     {
         let cfg = LawConfig::new(kind, &s.controller, &s.trajectory, s.period_s).unwrap();
         let mut law = ArmLaw::new(cfg).unwrap();

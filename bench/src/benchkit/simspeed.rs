@@ -75,7 +75,11 @@ pub fn measure(seconds: f64, realistic: Option<&Path>) -> Result<Vec<SimSpeed>, 
     let mut baseline = paper.clone();
     baseline.plant.substeps = 4;
     let mut out = vec![
-        one("AHC, paper scenario, RK4 × 4 substeps (baseline)", &baseline, seconds)?,
+        one(
+            "AHC, paper scenario, RK4 × 4 substeps (baseline)",
+            &baseline,
+            seconds,
+        )?,
         one("AHC, paper scenario, RK4 × 1 (default)", &paper, seconds)?,
     ];
     if let Some(p) = realistic {
