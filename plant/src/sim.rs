@@ -439,7 +439,6 @@ impl SimPlant {
 
     /// Integrates one period under `u`.
     fn integrate(&mut self, u: &Actuation) {
-        let u = &*u;
         let ideal = self.servo == ServoModel::Ideal;
         if ideal {
             // Platform rate jumps to J0⁺ u1; the arm takes the impulse.

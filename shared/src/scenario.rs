@@ -935,7 +935,7 @@ impl Scenario {
         )?;
         let nyquist = 0.5 / self.period_s;
         let optional_hz = |field: &str, v: f64| {
-            if v == 0.0 || (v.is_finite() && v >= 1e-3 && v <= nyquist) {
+            if v == 0.0 || (1e-3..=nyquist).contains(&v) {
                 Ok(())
             } else {
                 Err(ScenarioError::invalid(
