@@ -937,6 +937,8 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         started.elapsed().as_secs_f64()
     );
 
+    benchkit::simspeed::report(&plan.dir, args.duration).map_err(CliError::msg)?;
+
     let failures = session.failures.clone();
     let report = build_report(
         &args,

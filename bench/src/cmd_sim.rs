@@ -15,7 +15,7 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc`, `ctc` or `both`.
+    /// `ahc`, `ctc`, `tde`, `both` (AHC and CTC) or `all` (CTC, TDE, AHC).
     #[arg(long, default_value = "both")]
     controller: String,
     /// Simulated time [s] (default: the scenario's `duration_s`).
@@ -30,17 +30,28 @@ pub struct Args {
     /// Use the learning law as printed in eq. (30) (wrong sign; for comparison only).
     #[arg(long)]
     printed_learning_law: bool,
+    /// Run a sweep file (`bench/sweeps/*.toml`: a scenario, controllers and
+    /// rows of field overrides) and print its Markdown table; the other
+    /// options are ignored.
+    #[arg(long, value_name = "FILE")]
+    sweep: Option<PathBuf>,
 }
 
 /// Runs the simulation(s) and writes the outputs.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    if let Some(file) = &args.sweep {
+        let table = omm_bench::sweep::run(file).map_err(|e| CliError::arg("--sweep", e))?;
+        print!("{table}");
+        return Ok(ExitCode::SUCCESS);
+    }
     let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
     let kinds: Vec<ControllerKind> = match args.controller.as_str() {
         "both" => vec![ControllerKind::Ahc, ControllerKind::Ctc],
+        "all" => ControllerKind::ALL.to_vec(),
         s => vec![ControllerKind::parse(s).ok_or_else(|| {
             CliError::arg(
                 "--controller",
-                format!("'{s}' is not one of ahc, ctc, both"),
+                format!("'{s}' is not one of ahc, ctc, tde, both, all"),
             )
         })?],
     };

@@ -6,3 +6,4 @@ pub mod plot;
 pub mod procs;
 pub mod report;
 pub mod simrun;
+pub mod sweep;

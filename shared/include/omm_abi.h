@@ -188,6 +188,8 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 #define OMM_CONTROLLER_AHC UINT32_C(0)
 /** `ControllerStatus.controller`: computed-torque baseline. */
 #define OMM_CONTROLLER_CTC UINT32_C(1)
+/** `ControllerStatus.controller`: time-delay estimation baseline. */
+#define OMM_CONTROLLER_TDE UINT32_C(2)
 
 /** `ControllerStatus.reference`: the scenario's built-in trajectory. */
 #define OMM_REFERENCE_SCENARIO UINT32_C(0)
@@ -222,7 +224,7 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
  * | 160 | compute_ns_max | u64 | largest compute time so far |
  * | 168 | wake_latency_ns_max | u64 | largest wake-up latency so far |
  * | 176 | mode | u32 | mode of the last command (0 Run, 1 Hold) |
- * | 180 | controller | u32 | 0 AHC, 1 CTC |
+ * | 180 | controller | u32 | 0 AHC, 1 CTC, 2 TDE |
  * | 184 | hold_reason | u32 | `HOLD_*` bits of the last cycle, 0 in Run |
  * | 188 | _pad | u32 | 0 |
  * | 192 | traj_active_seq | u64 | seq of the trajectory message in force, 0 = none |
@@ -269,7 +271,7 @@ typedef struct omm_ControllerStatus {
     uint64_t wake_latency_ns_max;
     /** Mode of the last command. */
     uint32_t mode;
-    /** `OMM_CONTROLLER_AHC` or `OMM_CONTROLLER_CTC`. */
+    /** `OMM_CONTROLLER_AHC`, `OMM_CONTROLLER_CTC` or `OMM_CONTROLLER_TDE`. */
     uint32_t controller;
     /** `OMM_HOLD_*` bits of the last cycle, 0 in Run. */
     uint32_t hold_reason;

@@ -74,6 +74,7 @@ __all__ = [
     "QOS_TRAJECTORY_MAX_PUBLISHERS",
     "QOS_TRAJECTORY_HISTORY_SIZE",
     "QOS_TRAJECTORY_SUBSCRIBER_BUFFER",
+    "CONTROLLER_TDE",
     "DEFAULT_ROBOT",
     "MAX_ROBOT_NAME_LEN",
     "validate_robot_name",
@@ -244,6 +245,8 @@ HOLD_SHUTDOWN = 1 << 7
 CONTROLLER_AHC = 0
 #: ``ControllerStatus.controller``: computed-torque baseline.
 CONTROLLER_CTC = 1
+#: ``ControllerStatus.controller``: time-delay estimation baseline.
+CONTROLLER_TDE = 2
 
 
 #: ``ControllerStatus.reference``: the scenario's built-in trajectory.
@@ -260,40 +263,7 @@ class ControllerStatus(ctypes.Structure):
     (type name ``omm::ControllerStatus.v2``, 320 bytes). Offsets 0..192 are
     those of ``ControllerStatus.v1``; v2 adds the trajectory fields.
 
-    ====== ====================== ========= ==========================================
-    offset field                  type      meaning
-    ====== ====================== ========= ==========================================
-    0      seq                    u64       +1 per status sample, starts at 1
-    8      stamp_ns               u64       ``CLOCK_MONOTONIC`` when published
-    16     state_seq              u64       seq of the last state used
-    24     sim_time_ns            u64       ``sim_time_ns`` of that state (trajectory time)
-    32     cycles                 u64       loop cycles since start
-    40     overruns               u64       missed periods (skipped, never caught up)
-    48     hold_cycles            u64       cycles that published ``Hold``
-    56     seq_gaps               u64       states skipped because newest wins
-    64     faults                 u64       transitions from Run to Hold
-    72     error                  [f64; 6]  ``q_d − q`` at the last Run cycle
-    120    rho_hat                [f64; 3]  RBFNN output ``ρ̂ = Ŵφ`` [rad/s²] (0 for CTC)
-    144    w_norm                 f64       Frobenius norm of ``Ŵ``
-    152    compute_ns_last        u64       compute time of the last cycle
-    160    compute_ns_max         u64       largest compute time so far
-    168    wake_latency_ns_max    u64       largest wake-up latency so far
-    176    mode                   u32       mode of the last command (0 Run, 1 Hold)
-    180    controller             u32       0 AHC, 1 CTC
-    184    hold_reason            u32       ``HOLD_*`` bits of the last cycle, 0 in Run
-    188    _pad                   u32       0
-    192    traj_active_seq        u64       seq of the trajectory message in force, 0 = none
-    200    traj_time_left_ns      u64       trajectory time until its last point
-    208    traj_accepted          u64       trajectory messages accepted
-    216    traj_last_accepted_seq u64       seq of the last accepted message, 0 = none
-    224    traj_last_refused_seq  u64       seq of the last refused message, 0 = none
-    232    traj_refused           [u64; 9]  refused messages by reason (index ``TRAJ_REFUSED_* − 1``)
-    304    traj_last_refusal      u32       ``TRAJ_REFUSED_*`` of the last refusal, 0 = none
-    308    reference              u32       ``REFERENCE_SCENARIO`` or ``REFERENCE_TRAJECTORY``
-    312    traj_pending           u32       accepted messages waiting for their start
-    316    _pad2                  u32       0
-    ====== ====================== ========= ==========================================
-    """
+    ====== ====================== ========= ===================================    """
 
     _fields_ = [
         ("seq", _u64),

@@ -202,6 +202,7 @@ fn abi_constants() -> Vec<(&'static str, u64)> {
         TRAJ_REFUSED_QUEUE_FULL,
         TRAJ_REFUSED_NOT_FOLLOWING,
         TRAJ_REFUSAL_REASONS,
+        CONTROLLER_TDE,
         MAX_ROBOT_NAME_LEN;
         qos: HISTORY_SIZE,
         SUBSCRIBER_BUFFER,

@@ -7,3 +7,4 @@ pub mod compute;
 pub mod hist;
 pub mod machine;
 pub mod report;
+pub mod simspeed;
