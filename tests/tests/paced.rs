@@ -234,7 +234,7 @@ fn lockstep_ctc(duration: f64) -> [f64; 3] {
 }
 
 #[test]
-fn paced_peers_killed_hold_safe_state_and_take_over_and_duplicates_are_refused() {
+fn paced_plant_killed_means_hold_then_rearm_and_duplicates_are_refused() {
     let _serial = serial();
     let iso = Isolation::new("pk");
     let out = temp_dir("paced-kill");
@@ -246,7 +246,7 @@ fn paced_peers_killed_hold_safe_state_and_take_over_and_duplicates_are_refused()
         "the paced plant publishes, in safe state without a controller:\n{}",
         p1.output()
     );
-    let mut c1 = spawn(&iso, "omm-controller", "paced", &out, &[]);
+    let c1 = spawn(&iso, "omm-controller", "paced", &out, &[]);
     let run = obs.command_where(|k| k.mode == MODE_RUN);
     assert!(run.is_some(), "controller never ran:\n{}", c1.output());
     assert!(
@@ -269,19 +269,9 @@ fn paced_peers_killed_hold_safe_state_and_take_over_and_duplicates_are_refused()
         dup_p.output()
     );
 
-    // kill -9 of the controller: the plant keeps the last command while it is
-    // valid, then goes to safe state.
-    c1.kill9();
-    let safe = obs.state_where(|s| s.status & STATUS_SAFE_STATE != 0 && s.applied_command_seq == 0);
-    assert!(
-        safe.is_some(),
-        "no safe state after kill -9:\n{}",
-        p1.output()
-    );
-    // A new controller takes over without any manual clean-up.
-    let mut c2 = spawn(&iso, "omm-controller", "paced", &out, &[]);
-    let resumed = obs.state_where(|s| s.status & STATUS_SAFE_STATE == 0);
-    assert!(resumed.is_some(), "no take-over:\n{}", c2.output());
+    // kill -9 of the controller and the safe state after `valid_until`:
+    // `paced_kill_of_the_controller_keeps_its_last_command_until_valid_until`.
+    let mut c2 = c1;
 
     // kill -9 of the plant: the controller holds, never exits, and re-arms
     // when a plant comes back.
