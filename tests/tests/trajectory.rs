@@ -180,12 +180,15 @@ fn a_waypoint_file_is_followed_every_waypoint_passed_and_the_end_held() {
     }
     // Tolerance: the plant keeps the disturbance d2 = [3, 2, 1] sin t N·m
     // on the arm during the hold, so the arm never settles exactly; measured
-    // here: 0.0045 / 0.0093 / 0.0196 rad on θ1..θ3, 0 on the platform
-    // (kinematic, kp1 = 5). 0.05 m / 0.05 rad leaves a factor 2.5 over the
-    // worst axis; CTC, which lags this kind of motion by up to 0.7 rad, fails it.
+    // here: 0.015 / 0.031 / 0.061 rad on θ1..θ3, 0 on the platform
+    // (kinematic, kp1 = 5), with the simulator and AHC filters of the
+    // realistic-sensing work (one RK4 step per period, slower q̈ filter;
+    // before them 0.0045 / 0.0093 / 0.0196). 0.1 m / 0.1 rad leaves a factor
+    // 1.6 over the worst axis; CTC, which lags this kind of motion by up to
+    // 0.7 rad, fails it.
     println!("hold error from 5 s after the end: {worst:?}");
     for (i, w) in worst.iter().enumerate() {
-        assert!(*w < 0.05, "hold error of axis {i}: {w} ({worst:?})");
+        assert!(*w < 0.1, "hold error of axis {i}: {w} ({worst:?})");
     }
 }
 
@@ -391,7 +394,9 @@ fn refusals_are_counted_leave_the_robot_where_it_was_and_a_second_sender_is_refu
             }
         }
     }
-    assert!(worst < 0.05, "the robot moved by {worst}");
+    // The same bound as the hold after a trajectory (the disturbance keeps
+    // acting on the held arm; measured 0.054 here).
+    assert!(worst < 0.1, "the robot moved by {worst}");
 }
 
 #[test]
