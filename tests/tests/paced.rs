@@ -5,12 +5,8 @@
 //! Behaviour only, never timing: the durations are bounds after which a
 //! test gives up, or run lengths, not measurements.
 
-use omm_shared::abi::{
-    command_service, qos, state_service, Command, PlantState, MODE_HOLD, MODE_RUN,
-    STATUS_SAFE_STATE,
-};
-use omm_shared::ipc::{self, Channel, Node, Receiver};
-use omm_tests::{poll_until, read_json, temp_dir, Isolation, Spawned};
+use omm_shared::abi::{Command, PlantState, MODE_HOLD, MODE_RUN, STATUS_SAFE_STATE};
+use omm_tests::{poll_until, read_json, temp_dir, Isolation, Monitor, Spawned};
 use serde_json::Value;
 use std::collections::HashMap;
 use std::path::Path;
@@ -56,44 +52,14 @@ fn rms_arm(v: &Value) -> [f64; 3] {
     core::array::from_fn(|j| r[3 + j].as_f64().unwrap())
 }
 
-/// A third party on the robot's services: sees states and commands.
-struct Observer {
-    states: Receiver<PlantState>,
-    commands: Receiver<Command>,
-    _channels: (Channel<PlantState>, Channel<Command>),
-    _node: Node<ipc::Ipc>,
+/// The newest state for which `pred` holds, within [`SOON`].
+fn state_where(m: &Monitor, pred: impl Fn(&PlantState) -> bool) -> Option<PlantState> {
+    poll_until(SOON, || m.state.newest().filter(|s| pred(s)))
 }
 
-impl Observer {
-    fn new(iso: &Isolation) -> Self {
-        ipc::init_logging();
-        let node = ipc::create_node("omm-paced-observer", &iso.iox_config()).unwrap();
-        let st =
-            Channel::<PlantState>::open(&node, &state_service(&iso.robot), qos::MAX_PUBLISHERS)
-                .unwrap();
-        let cmd = Channel::<Command>::open(
-            &node,
-            &command_service(&iso.robot),
-            qos::COMMAND_MAX_PUBLISHERS,
-        )
-        .unwrap();
-        Self {
-            states: st.receiver().unwrap(),
-            commands: cmd.receiver().unwrap(),
-            _channels: (st, cmd),
-            _node: node,
-        }
-    }
-
-    /// The newest state for which `pred` holds, within [`SOON`].
-    fn state_where(&self, pred: impl Fn(&PlantState) -> bool) -> Option<PlantState> {
-        poll_until(SOON, || self.states.newest().filter(|s| pred(s)))
-    }
-
-    /// The newest command for which `pred` holds, within [`SOON`].
-    fn command_where(&self, pred: impl Fn(&Command) -> bool) -> Option<Command> {
-        poll_until(SOON, || self.commands.newest().filter(|c| pred(c)))
-    }
+/// The newest command for which `pred` holds, within [`SOON`].
+fn command_where(m: &Monitor, pred: impl Fn(&Command) -> bool) -> Option<Command> {
+    poll_until(SOON, || m.cmd.newest().filter(|c| pred(c)))
 }
 
 #[test]
@@ -114,7 +80,7 @@ fn paced_links_each_state_to_the_answer_of_the_previous_one_and_tracks_like_lock
     )
     .unwrap();
     let cfg = cfg.display().to_string();
-    let obs = Observer::new(&iso);
+    let obs = Monitor::new(&iso);
     let mut p = spawn(&iso, "omm-plant", "paced", &out, &["--cpu", "1"]);
     let mut c = spawn(
         &iso,
@@ -129,10 +95,10 @@ fn paced_links_each_state_to_the_answer_of_the_previous_one_and_tracks_like_lock
     let mut links: Vec<(u64, u64)> = Vec::new();
     let t0 = Instant::now();
     while c.try_status().is_none() && t0.elapsed() < Duration::from_secs(120) {
-        if let Some(k) = obs.commands.newest() {
+        if let Some(k) = obs.cmd.newest() {
             cmd_by_seq.insert(k.seq, k.state_seq);
         }
-        if let Some(s) = obs.states.newest() {
+        if let Some(s) = obs.state.newest() {
             if s.applied_command_seq > 0 {
                 links.push((s.seq, s.applied_command_seq));
             }
@@ -238,20 +204,20 @@ fn paced_plant_killed_means_hold_then_rearm_and_duplicates_are_refused() {
     let _serial = serial();
     let iso = Isolation::new("pk");
     let out = temp_dir("paced-kill");
-    let obs = Observer::new(&iso);
+    let obs = Monitor::new(&iso);
     let mut p1 = spawn(&iso, "omm-plant", "paced", &out, &[]);
     assert!(
-        obs.state_where(|s| s.status & STATUS_SAFE_STATE != 0)
-            .is_some(),
+        state_where(&obs, |s| s.status & STATUS_SAFE_STATE != 0).is_some(),
         "the paced plant publishes, in safe state without a controller:\n{}",
         p1.output()
     );
     let c1 = spawn(&iso, "omm-controller", "paced", &out, &[]);
-    let run = obs.command_where(|k| k.mode == MODE_RUN);
+    let run = command_where(&obs, |k| k.mode == MODE_RUN);
     assert!(run.is_some(), "controller never ran:\n{}", c1.output());
     assert!(
-        obs.state_where(|s| s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0)
-            .is_some(),
+        state_where(&obs, |s| s.status & STATUS_SAFE_STATE == 0
+            && s.applied_command_seq > 0)
+        .is_some(),
         "the plant never applied a command:\n{}",
         p1.output()
     );
@@ -276,7 +242,7 @@ fn paced_plant_killed_means_hold_then_rearm_and_duplicates_are_refused() {
     // kill -9 of the plant: the controller holds, never exits, and re-arms
     // when a plant comes back.
     p1.kill9();
-    let hold = obs.command_where(|k| k.mode == MODE_HOLD);
+    let hold = command_where(&obs, |k| k.mode == MODE_HOLD);
     assert!(
         hold.is_some(),
         "no Hold after the plant died:\n{}",
@@ -284,7 +250,7 @@ fn paced_plant_killed_means_hold_then_rearm_and_duplicates_are_refused() {
     );
     assert!(c2.try_status().is_none(), "the controller must not exit");
     let mut p2 = spawn(&iso, "omm-plant", "paced", &out, &[]);
-    let rearmed = obs.command_where(|k| k.mode == MODE_RUN);
+    let rearmed = command_where(&obs, |k| k.mode == MODE_RUN);
     assert!(
         rearmed.is_some_and(|k| k.seq > hold.unwrap().seq),
         "no re-arm after the plant restarted:\n{}\nplant:\n{}",
@@ -310,12 +276,13 @@ fn paced_kill_of_the_controller_keeps_its_last_command_until_valid_until() {
     let _serial = serial();
     let iso = Isolation::new("pv");
     let out = temp_dir("paced-valid");
-    let obs = Observer::new(&iso);
+    let obs = Monitor::new(&iso);
     let mut p = spawn(&iso, "omm-plant", "paced", &out, &[]);
     let mut c = spawn(&iso, "omm-controller", "paced", &out, &[]);
     assert!(
-        obs.state_where(|s| s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0)
-            .is_some(),
+        state_where(&obs, |s| s.status & STATUS_SAFE_STATE == 0
+            && s.applied_command_seq > 0)
+        .is_some(),
         "never ran:\n{}",
         c.output()
     );
@@ -324,7 +291,7 @@ fn paced_kill_of_the_controller_keeps_its_last_command_until_valid_until() {
     let mut seen: Vec<PlantState> = Vec::new();
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(2) {
-        if let Some(s) = obs.states.newest() {
+        if let Some(s) = obs.state.newest() {
             seen.push(s);
             if s.status & STATUS_SAFE_STATE != 0 {
                 break;
