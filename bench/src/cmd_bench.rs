@@ -10,14 +10,17 @@
 //! | quantity | omm | baseline |
 //! |---|---|---|
 //! | wake-up latency | `omm-controller` realtime (`omm-plant` beside it) | `cyclictest -m -p P -i 1000 -t 1 -a N -q -h …` |
-//! | round trip | `omm-plant` ⇄ `omm-controller` lockstep | `omm-pingpong` (raw iceoryx2, same payloads and wake) |
+//! | round trip | `omm-plant` ⇄ `omm-controller` lockstep | `omm-pingpong` back to back (raw iceoryx2, same payloads and wake) |
+//! | round trip at 1 kHz | `omm-plant` ⇄ `omm-controller` paced (and realtime, from the wake-up windows) | `omm-pingpong --period-us 1000` |
 //! | wake-up under load | the same, `stress-ng --cpu 1 --cpu-method matrixprod` on the other core | the same |
-//! | step compute | `ArmLaw::update` AHC / CTC, 7 / 25 / 100 / 400 nodes, in process | timer floor |
+//! | step compute | `ArmLaw::update` AHC / CTC, 7 / 25 / 100 / 400 nodes, in process; AHC fed by trajectory messages | timer floor; AHC on the built-in sinusoid |
+//! | arm tracking | paced run of `--tracking-duration` s | lockstep run of the same simulated length |
 //!
 //! `--duration S` is the measured time **per quantity** (each is measured
 //! for S seconds in total, in windows of `--window` seconds), so a run takes
-//! about 6 × S plus start-up. cyclictest and stress-ng are optional: when
-//! missing, the run says how to install them and measures the rest.
+//! about 8 × S plus 2 × `--tracking-duration` plus start-up. cyclictest and
+//! stress-ng are optional: when missing, the run says how to install them
+//! and measures the rest.
 //!
 //! Outputs in DIR: `<quantity>.hgrm` (ns), `wake.png`, `round_trip.png`,
 //! `node_scaling.png`, `bench.json`, `RESULTS.md`, and per window the
@@ -29,7 +32,7 @@
 mod benchkit;
 
 use crate::cli::CliError;
-use benchkit::compute::{self, StepBench};
+use benchkit::compute::{self, Reference, StepBench};
 use benchkit::hist::{self, new_hist, Hist};
 use benchkit::report::{self, Ratio, Report, Row, Scaling};
 use omm_bench::plot::{self as plots, Curve};
@@ -69,6 +72,11 @@ pub struct Args {
     /// at most 100 000).
     #[arg(long)]
     steps: Option<usize>,
+    /// Simulated length of the paced and the lockstep tracking run [s]
+    /// (the paper scenario settles for 10 s; the RMS is over the rest);
+    /// 0 skips the tracking comparison.
+    #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
+    tracking_duration: f64,
     /// Do not hold /dev/cpu_dma_latency at 0 during the run (and run
     /// cyclictest with --laptop, which then does not either).
     #[arg(long)]
@@ -89,10 +97,22 @@ const SLACK: Duration = Duration::from_secs(30);
 /// One kind of window.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Win {
-    OmmWake { load: bool },
-    Cyclictest { load: bool },
+    OmmWake {
+        load: bool,
+    },
+    Cyclictest {
+        load: bool,
+    },
     OmmRoundTrip,
     PingPong,
+    /// `omm-plant` ⇄ `omm-controller` paced, both on the controller's CPU.
+    OmmPaced,
+    /// `omm-pingpong --period-us 1000`, both sides on the controller's CPU.
+    PingPongPaced,
+    /// A paced or lockstep run of `--tracking-duration` (simulated) seconds.
+    Tracking {
+        paced: bool,
+    },
 }
 
 impl Win {
@@ -104,6 +124,10 @@ impl Win {
             Win::Cyclictest { load: true } => "cyclictest-load",
             Win::OmmRoundTrip => "omm-round-trip",
             Win::PingPong => "pingpong",
+            Win::OmmPaced => "omm-paced",
+            Win::PingPongPaced => "pingpong-1khz",
+            Win::Tracking { paced: true } => "tracking-paced",
+            Win::Tracking { paced: false } => "tracking-lockstep",
         }
     }
 }
@@ -127,6 +151,10 @@ struct Plan {
     stress: Option<PathBuf>,
     /// cyclictest samples beyond its histogram, all windows.
     overflows: std::cell::Cell<u64>,
+    /// Simulated length of the tracking runs [s]; 0 = none.
+    tracking_duration: f64,
+    /// Arm tracking of the tracking runs, by mode (`paced`, `lockstep`).
+    tracking: std::cell::RefCell<BTreeMap<&'static str, report::Tracking>>,
 }
 
 /// Aggregated histograms and their window counts.
@@ -244,6 +272,9 @@ impl Plan {
         v.to_string()
     }
 
+    /// The plant's arguments; paced puts it on the controller's CPU (as
+    /// `omm run` does: the two never run at once there, and the hand-over
+    /// stays in one core's cache).
     fn plant_args(&self, robot: &str, dir: &Path, mode: &str) -> Vec<String> {
         let mut a: Vec<String> = vec![
             "--robot".into(),
@@ -255,7 +286,12 @@ impl Plan {
             "--priority".into(),
             Self::s(self.plant_priority),
         ];
-        if let Some(c) = self.other_cpu {
+        let cpu = if mode == "paced" {
+            Some(self.cpu)
+        } else {
+            self.other_cpu
+        };
+        if let Some(c) = cpu {
             a.extend(["--cpu".into(), Self::s(c)]);
         }
         a
@@ -372,6 +408,15 @@ impl Plan {
                 let mut out = vec![(if load { "wake_omm_load" } else { "wake_omm" }, wake)];
                 if !load {
                     out.push(("cycle_omm", read_controller(&cdir, "compute")?));
+                    let pdir = dir.join("plant");
+                    out.push((
+                        "round_trip_realtime",
+                        read_hgrm(&pdir.join("round_trip.hgrm"))?,
+                    ));
+                    out.push((
+                        "sense_to_actuate_realtime",
+                        read_hgrm(&pdir.join("sense_to_actuate.hgrm"))?,
+                    ));
                 }
                 Ok(out)
             }
@@ -426,6 +471,58 @@ impl Plan {
                     read_hgrm(&dir.join("plant").join("round_trip.hgrm"))?,
                 )])
             }
+            Win::OmmPaced => {
+                let (_, pdir) = self.paced_run(dir, robot, self.window)?;
+                Ok(vec![
+                    (
+                        "round_trip_paced",
+                        read_hgrm(&pdir.join("round_trip.hgrm"))?,
+                    ),
+                    (
+                        "sense_to_actuate_paced",
+                        read_hgrm(&pdir.join("sense_to_actuate.hgrm"))?,
+                    ),
+                ])
+            }
+            Win::Tracking { paced } => {
+                let cdir = if paced {
+                    self.paced_run(dir, robot, self.tracking_duration)?.0
+                } else {
+                    self.lockstep_run(dir, robot, self.tracking_duration)?
+                };
+                let t = read_tracking(&cdir)?;
+                self.tracking
+                    .borrow_mut()
+                    .insert(if paced { "paced" } else { "lockstep" }, t);
+                Ok(Vec::new())
+            }
+            Win::PingPongPaced => {
+                let exe = self.pingpong.as_ref().unwrap();
+                let a = vec![
+                    "--duration".into(),
+                    format!("{}", self.window),
+                    "--out".into(),
+                    dir.display().to_string(),
+                    "--robot".into(),
+                    robot.into(),
+                    "--cpu".into(),
+                    Self::s(self.cpu),
+                    "--priority".into(),
+                    Self::s(self.priority),
+                    "--plant-cpu".into(),
+                    Self::s(self.cpu),
+                    "--plant-priority".into(),
+                    Self::s(self.plant_priority),
+                    "--period-us".into(),
+                    "1000".into(),
+                ];
+                let mut p = Proc::spawn("omm-pingpong", exe, &a, dir.join("pingpong.log"), false)?;
+                finish(&mut p, self.wd() + SLACK)?;
+                Ok(vec![(
+                    "round_trip_pingpong_1khz",
+                    read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))?,
+                )])
+            }
             Win::PingPong => {
                 let exe = self.pingpong.as_ref().unwrap();
                 let mut a = vec![
@@ -454,6 +551,94 @@ impl Plan {
             }
         }
     }
+}
+
+impl Plan {
+    /// A paced run of `seconds`, plant and controller on the controller's
+    /// CPU; returns the controller's and the plant's output folders.
+    fn paced_run(
+        &self,
+        dir: &Path,
+        robot: &str,
+        seconds: f64,
+    ) -> Result<(PathBuf, PathBuf), String> {
+        let (plant, ctl) = (
+            self.plant.as_ref().unwrap(),
+            self.controller.as_ref().unwrap(),
+        );
+        let mut pa = self.plant_args(robot, dir, "paced");
+        pa.extend(["--duration".into(), format!("{}", seconds + 20.0)]);
+        let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
+        wait_ready(&mut p)?;
+        let mut ca = self.controller_args(robot, dir, "paced");
+        ca.extend(["--duration".into(), format!("{seconds}")]);
+        let mut c = Proc::spawn(
+            "omm-controller",
+            ctl,
+            &ca,
+            dir.join("controller.log"),
+            false,
+        )?;
+        finish(&mut c, Duration::from_secs_f64(seconds) + SLACK)?;
+        stopped_ok(&mut p)?;
+        Ok((dir.join("controller"), dir.join("plant")))
+    }
+
+    /// A lockstep run of `seconds` simulated; returns the controller's
+    /// output folder.
+    fn lockstep_run(&self, dir: &Path, robot: &str, seconds: f64) -> Result<PathBuf, String> {
+        let (plant, ctl) = (
+            self.plant.as_ref().unwrap(),
+            self.controller.as_ref().unwrap(),
+        );
+        let pa = self.plant_args(robot, dir, "lockstep");
+        let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
+        wait_ready(&mut p)?;
+        let mut ca = self.controller_args(robot, dir, "lockstep");
+        ca.extend(["--duration".into(), format!("{seconds}")]);
+        let mut c = Proc::spawn(
+            "omm-controller",
+            ctl,
+            &ca,
+            dir.join("controller.log"),
+            false,
+        )?;
+        // Lockstep runs faster than real time; a minute per simulated
+        // second is a generous bound for a loaded machine.
+        finish(&mut c, Duration::from_secs_f64(seconds * 60.0) + SLACK)?;
+        stopped_ok(&mut p)?;
+        Ok(dir.join("controller"))
+    }
+}
+
+/// The arm tracking of a finished controller run (its `summary.json`).
+fn read_tracking(cdir: &Path) -> Result<report::Tracking, String> {
+    let p = cdir.join("summary.json");
+    let text = std::fs::read_to_string(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", p.display()))?;
+    let t = &v["tracking"];
+    let arm = |k: &str| -> Result<[f64; 3], String> {
+        let a = t[k]
+            .as_array()
+            .filter(|a| a.len() == 6)
+            .ok_or_else(|| format!("{}: tracking.{k} is not an array of 6 numbers", p.display()))?;
+        let mut out = [0.0; 3];
+        for (o, x) in out.iter_mut().zip(&a[3..]) {
+            *o = x
+                .as_f64()
+                .ok_or_else(|| format!("{}: tracking.{k} holds a non-number", p.display()))?;
+        }
+        Ok(out)
+    };
+    Ok(report::Tracking {
+        samples: t["samples"].as_u64().unwrap_or(0),
+        settle_s: t["settle_s"].as_f64().unwrap_or(0.0),
+        rms: arm("rms_after_settle")?,
+        max: arm("max_after_settle")?,
+        faults: v["faults"].as_u64().unwrap_or(0),
+        hold_cycles: v["hold_cycles"].as_u64().unwrap_or(0),
+    })
 }
 
 /// Holds `/dev/cpu_dma_latency` at 0 µs while alive (what cyclictest does
@@ -513,6 +698,8 @@ struct Settings {
     cpu: usize,
     /// CPUs of the machine.
     ncpu: usize,
+    /// Simulated length of each tracking run [s]; 0 = none.
+    tracking_duration: f64,
 }
 
 impl Settings {
@@ -556,12 +743,21 @@ impl Settings {
         if steps == 0 {
             return Err(CliError::arg("--steps", "must be ≥ 1"));
         }
+        let settle = omm_shared::scenario::Scenario::paper().settle_s;
+        let td = args.tracking_duration;
+        if !(td == 0.0 || (td.is_finite() && td > settle && td <= 3600.0)) {
+            return Err(CliError::arg(
+                "--tracking-duration",
+                format!("{td} must be 0 (no tracking runs) or in ({settle}, 3600] s: the paper scenario settles for {settle} s and the RMS is taken after it"),
+            ));
+        }
         Ok(Self {
             window: args.duration / rotations as f64,
             rotations,
             steps,
             cpu,
             ncpu,
+            tracking_duration: td,
         })
     }
 }
@@ -619,6 +815,8 @@ impl Plan {
             cyclictest,
             stress,
             overflows: std::cell::Cell::new(0),
+            tracking_duration: set.tracking_duration,
+            tracking: Default::default(),
         };
         (plan, notes)
     }
@@ -637,11 +835,25 @@ impl Plan {
                 omm.then_some(Win::OmmRoundTrip),
                 self.pingpong.as_ref().map(|_| Win::PingPong),
             ],
+            [
+                omm.then_some(Win::OmmPaced),
+                self.pingpong.as_ref().map(|_| Win::PingPongPaced),
+            ],
         ];
         if self.stress.is_some() {
             pairs.push([omm.then_some(Win::OmmWake { load: true }), cyclictest(true)]);
         }
         pairs
+    }
+
+    /// The tracking pair (once per run, after the rotations): paced and
+    /// lockstep, when omm's binaries are here and it was asked for.
+    fn tracking_pair(&self) -> Option<[Option<Win>; 2]> {
+        let omm = self.plant.is_some() && self.controller.is_some();
+        (omm && self.tracking_duration > 0.0).then_some([
+            Some(Win::Tracking { paced: true }),
+            Some(Win::Tracking { paced: false }),
+        ])
     }
 
     /// Starts stress-ng on the other core for a pair of load windows.
@@ -687,26 +899,30 @@ struct Compute {
 }
 
 /// Histogram keys of the compute benches, in the order of [`Compute::new`].
-const STEP_KEYS: [&str; 5] = [
+const STEP_KEYS: [&str; 6] = [
     "step_ahc",
     "step_ctc",
     "step_ahc_25",
     "step_ahc_100",
     "step_ahc_400",
+    "step_ahc_trajectory",
 ];
 
 impl Compute {
-    /// AHC and CTC at the default node count, then AHC at the others; built
-    /// before the windows (settling the simulation takes a while).
+    /// AHC and CTC at the default node count, then AHC at the others, then
+    /// AHC fed by trajectory messages; built before the windows (settling
+    /// the simulation takes a while).
     fn new() -> Result<Self, CliError> {
+        let sin = Reference::Sinusoid;
         let configs = [
-            (ControllerKind::Ahc, NODES[0]),
-            (ControllerKind::Ctc, NODES[0]),
+            (ControllerKind::Ahc, NODES[0], sin),
+            (ControllerKind::Ctc, NODES[0], sin),
         ]
         .into_iter()
-        .chain(NODES[1..].iter().map(|&n| (ControllerKind::Ahc, n)));
+        .chain(NODES[1..].iter().map(|&n| (ControllerKind::Ahc, n, sin)))
+        .chain([(ControllerKind::Ahc, NODES[0], Reference::Trajectory)]);
         let benches = configs
-            .map(|(kind, nodes)| StepBench::new(kind, nodes).map_err(CliError::msg))
+            .map(|(kind, nodes, r)| StepBench::new(kind, nodes, r).map_err(CliError::msg))
             .collect::<Result<Vec<_>, _>>()?;
         Ok(Self {
             hists: benches.iter().map(|_| new_hist()).collect(),
@@ -827,12 +1043,11 @@ impl<'a> Session<'a> {
             .join("windows")
             .join(format!("{idx:03}-{}", w.slug()));
         let robot = format!("{}-{idx:03}", self.plan.robot);
-        print!(
-            "[{idx}/{}] {} ({:.1} s) … ",
-            self.total,
-            w.slug(),
-            self.plan.window
-        );
+        let seconds = match w {
+            Win::Tracking { .. } => self.plan.tracking_duration,
+            _ => self.plan.window,
+        };
+        print!("[{idx}/{}] {} ({seconds:.1} s) … ", self.total, w.slug());
         use std::io::Write;
         let _ = std::io::stdout().flush();
         match self.plan.run_window(w, &wdir, &robot) {
@@ -847,6 +1062,15 @@ impl<'a> Session<'a> {
                         report::us(p.max)
                     ));
                     self.agg.add(k, &h);
+                }
+                if let Win::Tracking { paced } = w {
+                    let m = if paced { "paced" } else { "lockstep" };
+                    if let Some(t) = self.plan.tracking.borrow().get(m) {
+                        parts.push(format!(
+                            "arm RMS after {} s: {:.4} / {:.4} / {:.4} rad, {} faults",
+                            t.settle_s, t.rms[0], t.rms[1], t.rms[2], t.faults
+                        ));
+                    }
                 }
                 println!("{}", parts.join("; "));
                 true
@@ -912,10 +1136,17 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let (_dma, dma_note) = hold_cpu_dma_latency(args.no_cpu_dma_latency);
     let pairs = plan.rotation_pairs();
     let per_rotation: usize = pairs.iter().flatten().flatten().count();
+    let tracking_windows = plan
+        .tracking_pair()
+        .map_or(0, |p| p.iter().flatten().count());
     announce(&plan, per_rotation);
 
     let mut compute = Compute::new()?;
-    let mut session = Session::new(&plan, notes, per_rotation * plan.rotations);
+    let mut session = Session::new(
+        &plan,
+        notes,
+        per_rotation * plan.rotations + tracking_windows,
+    );
     let started = Instant::now();
     'rotations: for r in 0..plan.rotations {
         for pair in &pairs {
@@ -929,6 +1160,11 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
                 .failures
                 .push("interrupted (SIGINT/SIGTERM): partial results".into());
             break;
+        }
+    }
+    if let Some(pair) = plan.tracking_pair() {
+        if !rt::stop_requested() {
+            session.run_pair(0, &pair);
         }
     }
     compute.add_to(&mut session.agg);
@@ -974,7 +1210,23 @@ fn label(key: &str, plan: &Plan) -> String {
             format!("wake-up latency under load: cyclictest, stress-ng on cpu {other}")
         }
         "round_trip_omm" => "round trip: omm-plant → omm-controller → omm-plant (lockstep)".into(),
-        "round_trip_pingpong" => "round trip: omm-pingpong (raw iceoryx2, same payloads)".into(),
+        "round_trip_pingpong" => {
+            "round trip: omm-pingpong back to back (raw iceoryx2, same payloads)".into()
+        }
+        "round_trip_paced" => format!(
+            "round trip: omm-plant → omm-controller → omm-plant (paced, both on cpu {})",
+            plan.cpu
+        ),
+        "round_trip_realtime" => {
+            "round trip: omm-plant → omm-controller → omm-plant (realtime)".into()
+        }
+        "round_trip_pingpong_1khz" => format!(
+            "round trip: omm-pingpong --period-us 1000 (both on cpu {})",
+            plan.cpu
+        ),
+        "sense_to_actuate_paced" => "sense → actuate in omm-plant (paced)".into(),
+        "sense_to_actuate_realtime" => "sense → actuate in omm-plant (realtime)".into(),
+        "step_ahc_trajectory" => "AHC step (7 nodes) fed by trajectory messages, in process".into(),
         "cycle_omm" => "controller cycle work (read → publish) in omm-controller".into(),
         "step_ahc" => "AHC step (7 nodes), in process".into(),
         "step_ctc" => "CTC step, in process".into(),
@@ -986,15 +1238,21 @@ fn label(key: &str, plan: &Plan) -> String {
     }
 }
 
-const ORDER: [&str; 13] = [
+const ORDER: [&str; 19] = [
     "wake_omm",
     "wake_cyclictest",
     "wake_omm_load",
     "wake_cyclictest_load",
     "round_trip_omm",
     "round_trip_pingpong",
+    "round_trip_paced",
+    "round_trip_realtime",
+    "round_trip_pingpong_1khz",
+    "sense_to_actuate_paced",
+    "sense_to_actuate_realtime",
     "cycle_omm",
     "step_ahc",
+    "step_ahc_trajectory",
     "step_ctc",
     "step_ahc_25",
     "step_ahc_100",
@@ -1070,6 +1328,35 @@ fn build_report(
         pct("round_trip_pingpong").map(|p| p.p50),
         1.5,
     );
+    ratio(
+        "round trip p50 at 1 kHz: omm (paced) / omm-pingpong --period-us 1000".into(),
+        pct("round_trip_paced").map(|p| p.p50),
+        pct("round_trip_pingpong_1khz").map(|p| p.p50),
+        1.5,
+    );
+    if let (Some(o), Some(b)) = (
+        pct("round_trip_realtime").map(|p| p.p50),
+        pct("round_trip_pingpong_1khz").map(|p| p.p50),
+    ) {
+        ratios.push(Ratio {
+            what: "round trip p50 at 1 kHz: omm (realtime) / omm-pingpong --period-us 1000 (for comparison: realtime answers in the next period)".into(),
+            omm_ns: o,
+            baseline_ns: Some(b),
+            ratio: Some(o as f64 / b.max(1) as f64),
+            goal: "—".into(),
+            met: None,
+        });
+    }
+    if let (Some(t), Some(s)) = (pct("step_ahc_trajectory"), pct("step_ahc")) {
+        ratios.push(Ratio {
+            what: "AHC step p50: trajectory messages / built-in sinusoid".into(),
+            omm_ns: t.p50,
+            baseline_ns: Some(s.p50),
+            ratio: Some(t.p50 as f64 / s.p50.max(1) as f64),
+            goal: "—".into(),
+            met: None,
+        });
+    }
     if let Some(p) = pct("step_ahc") {
         ratios.push(Ratio {
             what: "AHC step median (7 nodes, in process)".into(),
@@ -1147,6 +1434,8 @@ fn build_report(
         rows,
         scaling,
         ctc: pct("step_ctc"),
+        tracking: plan.tracking.borrow().clone(),
+        tracking_duration: plan.tracking_duration,
         notes,
         plots: vec![
             (
@@ -1154,7 +1443,7 @@ fn build_report(
                 "wake.png".into(),
             ),
             (
-                "Round trip: omm (lockstep) vs raw iceoryx2 ping-pong".into(),
+                "Round trip: omm (lockstep, paced, realtime) vs raw iceoryx2 ping-pong (back to back, 1 kHz)".into(),
                 "round_trip.png".into(),
             ),
             (
@@ -1278,6 +1567,27 @@ fn round_trip_plot(plan: &Plan, agg: &Agg) -> Result<(), CliError> {
             plots::BASELINE,
             false,
         ),
+        curve(
+            agg,
+            "round_trip_paced",
+            "omm: paced, 1 kHz".into(),
+            plots::OMM_LOAD,
+            true,
+        ),
+        curve(
+            agg,
+            "round_trip_pingpong_1khz",
+            "omm-pingpong --period-us 1000".into(),
+            plots::BASELINE_LOAD,
+            true,
+        ),
+        curve(
+            agg,
+            "round_trip_realtime",
+            "omm: realtime (answered a period later)".into(),
+            plots::REFERENCE,
+            false,
+        ),
     ]
     .into_iter()
     .flatten()
@@ -1356,6 +1666,10 @@ fn print_tables(report: &Report) {
     let load = report::load_table(&report.rows);
     if !load.is_empty() {
         println!("{load}");
+    }
+    let tracking = report::tracking_table(&report.tracking);
+    if !tracking.is_empty() {
+        println!("{tracking}");
     }
     println!(
         "{}",

@@ -158,6 +158,8 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
             "1",
             "--steps",
             "2000",
+            "--tracking-duration",
+            "11",
         ])
         .args(["--robot", &format!("smoke{pid}")])
         .arg("--out")
@@ -184,6 +186,20 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
             text.contains("round trip p50: omm (lockstep) / omm-pingpong"),
             "{text}"
         );
+        assert!(
+            text.contains("round trip p50 at 1 kHz: omm (paced) / omm-pingpong --period-us 1000"),
+            "{text}"
+        );
+        assert!(
+            text.contains("AHC step p50: trajectory messages / built-in sinusoid"),
+            "{text}"
+        );
+        // The tracking comparison: both runs, and their ratio row.
+        assert!(
+            text.contains("| paced | ") && text.contains("| lockstep | "),
+            "{text}"
+        );
+        assert!(text.contains("| paced / lockstep |"), "{text}");
     }
     let results = std::fs::read_to_string(out_dir.join("RESULTS.md")).unwrap();
     assert!(
@@ -205,8 +221,14 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
         "wake_omm",
         "round_trip_omm",
         "round_trip_pingpong",
+        "round_trip_paced",
+        "round_trip_realtime",
+        "round_trip_pingpong_1khz",
+        "sense_to_actuate_paced",
+        "sense_to_actuate_realtime",
         "cycle_omm",
         "step_ahc",
+        "step_ahc_trajectory",
         "step_ctc",
         "step_ahc_25",
         "step_ahc_100",
@@ -249,6 +271,15 @@ fn a_short_bench_run_writes_table_histograms_and_plots() {
         .map(|s| s["nodes"].as_u64().unwrap())
         .collect();
     assert_eq!(nodes, [7, 25, 100, 400]);
+    // Both tracking runs left their arm RMS (1 s after the 10 s settle).
+    for mode in ["paced", "lockstep"] {
+        let t = &json["tracking"][mode];
+        assert!(t["samples"].as_u64().unwrap() > 0, "{mode}: {t}");
+        for x in t["rms"].as_array().unwrap() {
+            let x = x.as_f64().unwrap();
+            assert!(x.is_finite() && x > 0.0, "{mode}: {t}");
+        }
+    }
     assert!(json["ratios"]
         .as_array()
         .unwrap()

@@ -50,6 +50,23 @@ pub struct Scaling {
     pub p50_ratio: f64,
 }
 
+/// Arm tracking of one run (its controller's `summary.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct Tracking {
+    /// Samples after the settle time.
+    pub samples: u64,
+    /// Settle time the RMS starts after [s].
+    pub settle_s: f64,
+    /// RMS of e_θ1, e_θ2, e_θ3 after settle [rad].
+    pub rms: [f64; 3],
+    /// Max |e_θi| after settle [rad].
+    pub max: [f64; 3],
+    /// Run → Hold transitions of the controller.
+    pub faults: u64,
+    /// Controller cycles in Hold.
+    pub hold_cycles: u64,
+}
+
 /// Everything `RESULTS.md` shows.
 #[derive(Debug, Clone, Serialize)]
 pub struct Report {
@@ -71,6 +88,10 @@ pub struct Report {
     pub scaling: Vec<Scaling>,
     /// CTC step percentiles, the reference of the scaling table [ns].
     pub ctc: Option<Percentiles>,
+    /// Arm tracking by mode (`paced`, `lockstep`), when measured.
+    pub tracking: std::collections::BTreeMap<&'static str, Tracking>,
+    /// Simulated length of each tracking run [s].
+    pub tracking_duration: f64,
     /// What was skipped or failed, and why.
     pub notes: Vec<String>,
     /// `(caption, file name in the output directory)`.
@@ -221,6 +242,47 @@ pub fn scaling_table(scaling: &[Scaling], ctc: Option<&Percentiles>) -> String {
     s
 }
 
+/// Paced against lockstep arm tracking (empty unless both ran).
+pub fn tracking_table(t: &std::collections::BTreeMap<&'static str, Tracking>) -> String {
+    let (Some(p), Some(l)) = (t.get("paced"), t.get("lockstep")) else {
+        return String::new();
+    };
+    let mut s = String::from(
+        "| run | samples | RMS θ1 | RMS θ2 | RMS θ3 | max θ1 | max θ2 | max θ3 [rad] | faults | Hold cycles |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for (name, r) in [("paced", p), ("lockstep", l)] {
+        let _ = writeln!(
+            s,
+            "| {name} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {} | {} |",
+            r.samples,
+            r.rms[0],
+            r.rms[1],
+            r.rms[2],
+            r.max[0],
+            r.max[1],
+            r.max[2],
+            r.faults,
+            r.hold_cycles
+        );
+    }
+    let ratio = |i: usize| p.rms[i] / l.rms[i].max(f64::MIN_POSITIVE);
+    let _ = writeln!(
+        s,
+        "| paced / lockstep | | {:.2} | {:.2} | {:.2} | | | | | |",
+        ratio(0),
+        ratio(1),
+        ratio(2)
+    );
+    let worst = (0..3).map(ratio).fold(0.0, f64::max);
+    let _ = writeln!(
+        s,
+        "\nGoal: paced RMS within 30 % of lockstep on every arm joint (ratio ≤ 1.3): {}. \
+A paced run on a loaded VM loses states to scheduling delays (each a Hold and a re-arm, counted in `faults`); lockstep never does.",
+        if worst <= 1.3 { "met" } else { "**not met**" }
+    );
+    s
+}
+
 /// `RESULTS.md`. `plot_dir`: how the PNGs are referenced — `None` embeds
 /// them by file name (the report sits beside them), `Some(dir)` names the
 /// directory they are in.
@@ -276,6 +338,15 @@ pub fn markdown(r: &Report, plot_dir: Option<&str>) -> String {
         let _ = writeln!(s, "\n## Under load (stress-ng on the other core)\n");
         s.push_str(&load);
     }
+    let tracking = tracking_table(&r.tracking);
+    if !tracking.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n## Arm tracking: paced against lockstep ({} s simulated each, AHC, paper scenario)\n",
+            r.tracking_duration
+        );
+        s.push_str(&tracking);
+    }
     let _ = writeln!(s, "\n## Node-count scaling (AHC step, in process)\n");
     s.push_str(&scaling_table(&r.scaling, r.ctc.as_ref()));
     if !r.notes.is_empty() {
@@ -322,11 +393,22 @@ controller wakes on the state event: notify + `ppoll`) against `omm-pingpong`, t
 payloads (`PlantState` 232 B → `Command` 112 B), QoS, wake mechanism, cores and priorities \
 with no model, law or simulation in between. The difference is what omm adds: the law, \
 the safety checks, the simulator step (outside the measured span) and cache effects.\n\
+* **Round trip at 1 kHz**: `omm-plant` ⇄ `omm-controller` in paced mode (the plant's \
+1 ms cycle publishes a state and waits for its answer; both processes on the controller's \
+CPU, as `omm run` places them) against `omm-pingpong --period-us 1000` with both sides on \
+that CPU too. The realtime row is the plant's own round trip in the wake-up windows: \
+there the answer comes in the controller's next period. Sense → actuate is the plant's \
+span from reading the state to applying the command that answers it.\n\
+* **Arm tracking**: one paced run and one lockstep run of the paper scenario, AHC, \
+`--tracking-duration` simulated seconds each, RMS of the arm errors after the settle \
+time, from the controller's `summary.json`.\n\
 * **Compute time**: one `ArmLaw::update` timed alone (two `CLOCK_MONOTONIC` reads), \
 in closed loop with the paper scenario's simulated robot, on the controller's core \
 and priority; the timer floor (two back-to-back reads, included in every step time) \
 is its own row. The controller cycle row is `omm-controller`'s own measurement in the \
-realtime windows (read → publish: receive, checks, law, send). Criterion benches of \
+realtime windows (read → publish: receive, checks, law, send). The trajectory row \
+feeds the same motion as `omm::Trajectory.v1` messages (64 knots 0.25 s apart) through \
+the controller's follower: each timed step is `advance` + `sample` + `update_with`. Criterion benches of \
 the same steps: `cargo bench -p omm-bench --bench step`.\n\
 * **Under load**: the wake-up windows are repeated with \
 `stress-ng --cpu 1 --cpu-method matrixprod` pinned to the other core, for omm and \
