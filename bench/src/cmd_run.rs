@@ -35,8 +35,8 @@ pub struct Args {
     /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle
     /// paces the controller: each state is answered and applied in its own
     /// period) or `lockstep` (deterministic, faster than real time).
-    /// Paced is the default: measured here, its sense-to-actuate delay is
-    /// p50 68 µs against 983 µs in realtime, with no worse tracking (README).
+    /// Paced is the default: measured here (`omm bench`), its
+    /// sense-to-actuate delay is p50 82 µs against 992 µs in realtime (README).
     #[arg(long, default_value = "paced")]
     mode: String,
     /// Run length [s]: wall-clock in realtime and paced, simulated in lockstep.
