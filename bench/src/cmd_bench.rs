@@ -384,22 +384,12 @@ impl Plan {
         std::fs::create_dir_all(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
         match w {
             Win::OmmWake { load } => {
-                let (plant, ctl) = (
-                    self.plant.as_ref().unwrap(),
-                    self.controller.as_ref().unwrap(),
-                );
-                let mut pa = self.plant_args(robot, dir, "realtime");
-                pa.extend(["--duration".into(), format!("{}", self.window + 20.0)]);
-                let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
-                wait_ready(&mut p)?;
-                let mut ca = self.controller_args(robot, dir, "realtime");
-                ca.extend(["--duration".into(), format!("{}", self.window)]);
-                let mut c = Proc::spawn(
-                    "omm-controller",
-                    ctl,
-                    &ca,
-                    dir.join("controller.log"),
-                    false,
+                let (mut p, mut c) = self.start_pair(
+                    dir,
+                    robot,
+                    "realtime",
+                    Some(self.window + 20.0),
+                    Some(self.window),
                 )?;
                 finish(&mut c, self.wd() + SLACK)?;
                 stopped_ok(&mut p)?;
@@ -447,21 +437,7 @@ impl Plan {
                 )])
             }
             Win::OmmRoundTrip => {
-                let (plant, ctl) = (
-                    self.plant.as_ref().unwrap(),
-                    self.controller.as_ref().unwrap(),
-                );
-                let pa = self.plant_args(robot, dir, "lockstep");
-                let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
-                wait_ready(&mut p)?;
-                let ca = self.controller_args(robot, dir, "lockstep");
-                let mut c = Proc::spawn(
-                    "omm-controller",
-                    ctl,
-                    &ca,
-                    dir.join("controller.log"),
-                    false,
-                )?;
+                let (mut p, mut c) = self.start_pair(dir, robot, "lockstep", None, None)?;
                 sleep_checked(self.wd(), &mut [&mut p, &mut c])?;
                 // The plant first: it measures the round trip.
                 stopped_ok(&mut p)?;
@@ -496,64 +472,47 @@ impl Plan {
                     .insert(if paced { "paced" } else { "lockstep" }, t);
                 Ok(Vec::new())
             }
-            Win::PingPongPaced => {
-                let exe = self.pingpong.as_ref().unwrap();
-                let a = vec![
-                    "--duration".into(),
-                    format!("{}", self.window),
-                    "--out".into(),
-                    dir.display().to_string(),
-                    "--robot".into(),
-                    robot.into(),
-                    "--cpu".into(),
-                    Self::s(self.cpu),
-                    "--priority".into(),
-                    Self::s(self.priority),
-                    "--plant-cpu".into(),
-                    Self::s(self.cpu),
-                    "--plant-priority".into(),
-                    Self::s(self.plant_priority),
-                    "--period-us".into(),
-                    "1000".into(),
-                ];
-                let mut p = Proc::spawn("omm-pingpong", exe, &a, dir.join("pingpong.log"), false)?;
-                finish(&mut p, self.wd() + SLACK)?;
-                Ok(vec![(
-                    "round_trip_pingpong_1khz",
-                    read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))?,
-                )])
-            }
-            Win::PingPong => {
-                let exe = self.pingpong.as_ref().unwrap();
-                let mut a = vec![
-                    "--duration".into(),
-                    format!("{}", self.window),
-                    "--out".into(),
-                    dir.display().to_string(),
-                    "--robot".into(),
-                    robot.into(),
-                    "--cpu".into(),
-                    Self::s(self.cpu),
-                    "--priority".into(),
-                    Self::s(self.priority),
-                    "--plant-priority".into(),
-                    Self::s(self.plant_priority),
-                ];
-                if let Some(c) = self.other_cpu {
-                    a.extend(["--plant-cpu".into(), Self::s(c)]);
-                }
-                let mut p = Proc::spawn("omm-pingpong", exe, &a, dir.join("pingpong.log"), false)?;
-                finish(&mut p, self.wd() + SLACK)?;
-                Ok(vec![(
-                    "round_trip_pingpong",
-                    read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))?,
-                )])
-            }
+            Win::PingPongPaced => self.pingpong_window(dir, robot, true),
+            Win::PingPong => self.pingpong_window(dir, robot, false),
         }
     }
 }
 
 impl Plan {
+    /// Starts `omm-plant`, waits until it is ready, then starts
+    /// `omm-controller`, both in `mode`, each with `--duration` when given.
+    fn start_pair(
+        &self,
+        dir: &Path,
+        robot: &str,
+        mode: &str,
+        plant_s: Option<f64>,
+        controller_s: Option<f64>,
+    ) -> Result<(Proc, Proc), String> {
+        let (plant, ctl) = (
+            self.plant.as_ref().unwrap(),
+            self.controller.as_ref().unwrap(),
+        );
+        let mut pa = self.plant_args(robot, dir, mode);
+        if let Some(s) = plant_s {
+            pa.extend(["--duration".into(), format!("{s}")]);
+        }
+        let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
+        wait_ready(&mut p)?;
+        let mut ca = self.controller_args(robot, dir, mode);
+        if let Some(s) = controller_s {
+            ca.extend(["--duration".into(), format!("{s}")]);
+        }
+        let c = Proc::spawn(
+            "omm-controller",
+            ctl,
+            &ca,
+            dir.join("controller.log"),
+            false,
+        )?;
+        Ok((p, c))
+    }
+
     /// A paced run of `seconds`, plant and controller on the controller's
     /// CPU; returns the controller's and the plant's output folders.
     fn paced_run(
@@ -562,23 +521,8 @@ impl Plan {
         robot: &str,
         seconds: f64,
     ) -> Result<(PathBuf, PathBuf), String> {
-        let (plant, ctl) = (
-            self.plant.as_ref().unwrap(),
-            self.controller.as_ref().unwrap(),
-        );
-        let mut pa = self.plant_args(robot, dir, "paced");
-        pa.extend(["--duration".into(), format!("{}", seconds + 20.0)]);
-        let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
-        wait_ready(&mut p)?;
-        let mut ca = self.controller_args(robot, dir, "paced");
-        ca.extend(["--duration".into(), format!("{seconds}")]);
-        let mut c = Proc::spawn(
-            "omm-controller",
-            ctl,
-            &ca,
-            dir.join("controller.log"),
-            false,
-        )?;
+        let (mut p, mut c) =
+            self.start_pair(dir, robot, "paced", Some(seconds + 20.0), Some(seconds))?;
         finish(&mut c, Duration::from_secs_f64(seconds) + SLACK)?;
         stopped_ok(&mut p)?;
         Ok((dir.join("controller"), dir.join("plant")))
@@ -587,27 +531,61 @@ impl Plan {
     /// A lockstep run of `seconds` simulated; returns the controller's
     /// output folder.
     fn lockstep_run(&self, dir: &Path, robot: &str, seconds: f64) -> Result<PathBuf, String> {
-        let (plant, ctl) = (
-            self.plant.as_ref().unwrap(),
-            self.controller.as_ref().unwrap(),
-        );
-        let pa = self.plant_args(robot, dir, "lockstep");
-        let mut p = Proc::spawn("omm-plant", plant, &pa, dir.join("plant.log"), false)?;
-        wait_ready(&mut p)?;
-        let mut ca = self.controller_args(robot, dir, "lockstep");
-        ca.extend(["--duration".into(), format!("{seconds}")]);
-        let mut c = Proc::spawn(
-            "omm-controller",
-            ctl,
-            &ca,
-            dir.join("controller.log"),
-            false,
-        )?;
+        let (mut p, mut c) = self.start_pair(dir, robot, "lockstep", None, Some(seconds))?;
         // Lockstep runs faster than real time; a minute per simulated
         // second is a generous bound for a loaded machine.
         finish(&mut c, Duration::from_secs_f64(seconds * 60.0) + SLACK)?;
         stopped_ok(&mut p)?;
         Ok(dir.join("controller"))
+    }
+}
+
+impl Plan {
+    /// `omm-pingpong` for one window: back to back with the ping on the
+    /// other CPU, or (`paced`) at `--period-us 1000` with both sides on the
+    /// controller's CPU, as the paced windows place plant and controller.
+    fn pingpong_window(
+        &self,
+        dir: &Path,
+        robot: &str,
+        paced: bool,
+    ) -> Result<Vec<(&'static str, Hist)>, String> {
+        let exe = self.pingpong.as_ref().unwrap();
+        let mut a = vec![
+            "--duration".into(),
+            format!("{}", self.window),
+            "--out".into(),
+            dir.display().to_string(),
+            "--robot".into(),
+            robot.into(),
+            "--cpu".into(),
+            Self::s(self.cpu),
+            "--priority".into(),
+            Self::s(self.priority),
+            "--plant-priority".into(),
+            Self::s(self.plant_priority),
+        ];
+        let ping_cpu = if paced {
+            Some(self.cpu)
+        } else {
+            self.other_cpu
+        };
+        if let Some(c) = ping_cpu {
+            a.extend(["--plant-cpu".into(), Self::s(c)]);
+        }
+        if paced {
+            a.extend(["--period-us".into(), "1000".into()]);
+        }
+        let mut p = Proc::spawn("omm-pingpong", exe, &a, dir.join("pingpong.log"), false)?;
+        finish(&mut p, self.wd() + SLACK)?;
+        Ok(vec![(
+            if paced {
+                "round_trip_pingpong_1khz"
+            } else {
+                "round_trip_pingpong"
+            },
+            read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))?,
+        )])
     }
 }
 
