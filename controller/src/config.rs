@@ -210,9 +210,11 @@ impl TrajectoryConfig {
 pub struct LogConfig {
     /// Log every N-th state (decimation; default 10, i.e. 100 Hz at 1 kHz); 1..=1_000_000.
     pub every: u32,
-    /// Rows kept for runs without `--duration`: a ring of the last N rows,
-    /// preallocated (232 B each; default 30_000 = 5 min at 100 Hz); 1..=10_000_000.
-    /// Runs with a duration preallocate exactly what they need.
+    /// Rows kept in memory when the recorder is off (`record.enabled =
+    /// false`): a ring of the last N rows, preallocated for any run length
+    /// (232 B each; default 30_000 = 5 min at 100 Hz); 1..=10_000_000. With
+    /// the recorder on, `trajectory.csv` is derived from the record and
+    /// complete.
     pub ring_rows: usize,
 }
 
@@ -221,6 +223,34 @@ impl Default for LogConfig {
         Self {
             every: 10,
             ring_rows: 30_000,
+        }
+    }
+}
+
+/// The flight recorder (`docs/recording.md`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Record every cycle to `<out>/controller/record.mcap` (default true).
+    /// Off: no ring, no MCAP, and `trajectory.csv` keeps only the last
+    /// `log.ring_rows` rows.
+    pub enabled: bool,
+    /// Cycles the ring file holds (default 16_384 = 16.4 s at 1 kHz,
+    /// 11.5 MiB); 2_048..=4_194_304. It bounds how far the writer thread may
+    /// fall behind before records are lost, and how much `omm record
+    /// recover` can restore after a crash (everything since the last chunk
+    /// written, which is at most 1 s old).
+    pub ring_cycles: u64,
+    /// Trajectory messages the trajectory ring holds (default 256, 2.4 MiB); 16..=65_536.
+    pub ring_trajectories: u64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            ring_cycles: 16_384,
+            ring_trajectories: 256,
         }
     }
 }
@@ -304,6 +334,8 @@ pub struct ControllerConfig {
     pub log: LogConfig,
     /// Latency histograms.
     pub latency: LatencyConfig,
+    /// The flight recorder.
+    pub record: RecordConfig,
 }
 
 impl Default for ControllerConfig {
@@ -331,6 +363,7 @@ impl Default for ControllerConfig {
             trajectory: TrajectoryConfig::default(),
             log: LogConfig::default(),
             latency: LatencyConfig::default(),
+            record: RecordConfig::default(),
         }
     }
 }
@@ -500,6 +533,20 @@ impl ControllerConfig {
         self.trajectory.validate()?;
         int_range("log.every", self.log.every, 1, 1_000_000, "states")?;
         int_range("log.ring_rows", self.log.ring_rows, 1, 10_000_000, "rows")?;
+        int_range(
+            "record.ring_cycles",
+            self.record.ring_cycles,
+            2_048,
+            4_194_304,
+            "cycles",
+        )?;
+        int_range(
+            "record.ring_trajectories",
+            self.record.ring_trajectories,
+            16,
+            65_536,
+            "messages",
+        )?;
         int_range(
             "latency.interval_ms",
             self.latency.interval_ms,

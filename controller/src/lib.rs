@@ -11,6 +11,7 @@
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
 //! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
+//! * [`recorder`]: the flight recorder (ring files → `record.mcap`).
 //! * [`alloc_count`]: the counting global allocator of the binary
 //!   (re-exported from `omm_shared`, which the plant shares).
 
@@ -18,6 +19,7 @@ pub use omm_shared::alloc_count;
 pub mod config;
 pub mod law;
 pub mod rbf;
+pub mod recorder;
 pub mod riccati;
 pub mod runtime;
 pub mod safety;

@@ -25,7 +25,9 @@ use omm_controller::config::{ConfigError, ControllerConfig, Mode, Reference};
 use omm_controller::runtime::{
     metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
 };
+use omm_controller::recorder::{self, CycleRecorder};
 use omm_controller::safety::SafetyConfig;
+use omm_shared::record::file::RunInfo;
 use omm_controller::{ArmLaw, LawConfig};
 use omm_shared::abi::{command_service, qos, state_service, status_service, trajectory_service};
 use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
@@ -333,9 +335,12 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
         Mode::Lockstep | Mode::Paced => cfg.duration_periods().map(|n| n + 1),
         Mode::Realtime => cfg.duration_periods(),
     };
-    let log_rows = match max_periods {
-        Some(n) => (n / u64::from(cfg.log.every) + 2) as usize,
-        None => cfg.log.ring_rows,
+    // Bounded for any duration: with the recorder on, trajectory.csv comes
+    // from the record and this in-memory log is not used.
+    let log_rows = if cfg.record.enabled {
+        1
+    } else {
+        cfg.log.ring_rows
     };
     LoopConfig {
         mode: match cfg.mode {
@@ -416,6 +421,16 @@ fn loop_thread(
     if cfg.reference == Reference::Trajectory {
         ctl.follow_trajectories(cfg.trajectory.limits());
     }
+    let writer = if cfg.record.enabled {
+        let rec = CycleRecorder::create(&dir, cfg.record.ring_cycles, cfg.record.ring_trajectories)
+            .map_err(|e| Fail::Run(e.to_string()))?;
+        let info = run_info(&cfg, &scenario);
+        let w = recorder::start_writer(&rec, &dir, &info, cfg.log.every).map_err(Fail::Run)?;
+        ctl.set_recorder(rec);
+        Some(w)
+    } else {
+        None
+    };
 
     let rt_report = enter_realtime(&cfg, loop_cfg.max_periods.is_some());
     let stop = ctl.run(&rt::stop_requested);
@@ -434,7 +449,19 @@ fn loop_thread(
     let report = ctl.report();
     let mem = rt::mem_usage();
     let mut files = vec![hlog_path.display().to_string()];
-    files.extend(write_traces(&dir, &ctl)?);
+    let record = writer.map(|(w, mcap)| {
+        let r = w.finish();
+        if let Some(e) = &r.error {
+            eprintln!(
+                "omm-controller: {e}; the ring still holds the last cycles: `omm record recover {}`",
+                cfg.out
+            );
+        }
+        files.push(mcap.display().to_string());
+        files.push(dir.join("trajectory.csv").display().to_string());
+        r
+    });
+    files.extend(write_traces(&dir, &ctl, record.is_none())?);
     let extra = serde_json::json!({
         "program": "omm-controller",
         "robot": cfg.robot,
@@ -458,6 +485,14 @@ fn loop_thread(
         "interval_log": hlog_stats,
         "rt": rt_report,
         "dead_nodes_cleaned": services.cleaned,
+        "record": record.as_ref().map(|r| serde_json::json!({
+            "file": r.file,
+            "bytes": r.bytes,
+            "channels": r.channels.iter().map(|(t, s)| serde_json::json!({"topic": t, "stats": s})).collect::<Vec<_>>(),
+            "error": r.error,
+            "ring_bytes": ctl.recorder().map(|x| x.ring_bytes()),
+            "ring_locked": ctl.recorder().map(|x| x.locked()),
+        })),
         "config": cfg,
         "files": files,
     });
@@ -469,10 +504,12 @@ fn loop_thread(
     Ok(())
 }
 
-/// Writes the four `.hgrm` files and `trajectory.csv`; returns their paths.
+/// Writes the four `.hgrm` files and (`with_csv`: the recorder is off)
+/// `trajectory.csv` from the in-memory log; returns their paths.
 fn write_traces(
     dir: &Path,
     ctl: &Controller<IpcPorts, MonotonicClock>,
+    with_csv: bool,
 ) -> Result<Vec<String>, Fail> {
     let mut files = Vec::new();
     for (name, h) in ctl.histograms().named() {
@@ -480,10 +517,43 @@ fn write_traces(
         h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
         files.push(p.display().to_string());
     }
-    let traj = dir.join("trajectory.csv");
-    omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
-    files.push(traj.display().to_string());
+    if with_csv {
+        let traj = dir.join("trajectory.csv");
+        omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
+        files.push(traj.display().to_string());
+    }
     Ok(files)
+}
+
+/// What the record says about its run: the configuration and the scenario
+/// (as TOML, so `omm replay` rebuilds the law from the file alone).
+fn run_info(cfg: &ControllerConfig, scenario: &Scenario) -> RunInfo {
+    let cfg_toml = toml::to_string(cfg).unwrap_or_default();
+    let scen_toml = toml::to_string(scenario).unwrap_or_default();
+    let mut m = std::collections::BTreeMap::new();
+    for (k, v) in [
+        ("program", "omm-controller".to_string()),
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("robot", cfg.robot.clone()),
+        ("mode", cfg.mode.name().to_string()),
+        ("controller", cfg.controller.name().to_string()),
+        ("reference", cfg.reference.name().to_string()),
+        ("scenario", scenario.name.clone()),
+        ("period_ns", cfg.period_ns.to_string()),
+        ("log_every", cfg.log.every.to_string()),
+        ("settle_s", scenario.settle_s.to_string()),
+        ("config_toml", cfg_toml.clone()),
+        ("scenario_toml", scen_toml.clone()),
+    ] {
+        m.insert(k.to_string(), v);
+    }
+    RunInfo {
+        metadata: m,
+        attachments: vec![
+            ("config.toml".into(), "application/toml".into(), cfg_toml.into_bytes()),
+            ("scenario.toml".into(), "application/toml".into(), scen_toml.into_bytes()),
+        ],
+    }
 }
 
 /// Trajectory time covered per wall second.

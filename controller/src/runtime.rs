@@ -33,6 +33,7 @@
 
 use crate::config::Reference;
 use crate::law::ArmLaw;
+use crate::recorder::CycleRecorder;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use crate::trajectory::{Follower, TrajCounters, TrajLimits};
 use omm_shared::abi::{
@@ -43,6 +44,7 @@ use omm_shared::abi::{
 use omm_shared::alloc_count::{AllocStats, LoopCounter};
 use omm_shared::ipc::{self, Receiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
+use omm_shared::record::{self as rec, ControllerCycle};
 use omm_shared::rt::Pacer;
 use omm_shared::scenario::ControllerKind;
 use omm_shared::scenario::Desired;
@@ -448,6 +450,10 @@ pub struct Controller<P: Ports, C: Clock> {
     stop_reason: StopReason,
     reference: Reference,
     follower: Follower,
+    /// The flight recorder (None: off).
+    rec: Option<CycleRecorder>,
+    wake_latency_last: u64,
+    wake_last_ns: u64,
 }
 
 impl<P: Ports, C: Clock> std::fmt::Debug for Controller<P, C> {
@@ -521,8 +527,22 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 max_rate: [f64::INFINITY; 6],
                 max_jump: [0.0; 6],
             }),
+            rec: None,
+            wake_latency_last: 0,
+            wake_last_ns: 0,
             cfg,
         }
+    }
+
+    /// Records every cycle and trajectory message into `r` from now on.
+    /// Call before the loop.
+    pub fn set_recorder(&mut self, r: CycleRecorder) {
+        self.rec = Some(r);
+    }
+
+    /// The flight recorder, if on.
+    pub fn recorder(&self) -> Option<&CycleRecorder> {
+        self.rec.as_ref()
     }
 
     /// Follows `omm/<robot>/trajectory` messages checked against `limits`
@@ -555,6 +575,9 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                         break;
                     };
                     self.follower.refuse(m.seq, TRAJ_REFUSED_NOT_FOLLOWING);
+                    if let Some(r) = self.rec.as_mut() {
+                        r.trajectory(&m, TRAJ_REFUSED_NOT_FOLLOWING);
+                    }
                 }
             }
             Reference::Trajectory => {
@@ -565,7 +588,10 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     let Some(m) = self.ports.next_trajectory() else {
                         break;
                     };
-                    let _ = self.follower.offer(&m, now);
+                    let outcome = self.follower.offer(&m, now).err().unwrap_or(0);
+                    if let Some(r) = self.rec.as_mut() {
+                        r.trajectory(&m, outcome);
+                    }
                 }
                 self.follower.advance(now);
             }
@@ -718,6 +744,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         let mut reason = v.hold_reason;
         let mut cmd = self.hold_command();
         let mut ran = false;
+        let mut flags = 0;
         if v.run {
             if v.fresh {
                 let s = last.unwrap_or_default();
@@ -740,10 +767,12 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     self.safety.force_hold();
                     self.stats.law_faults += 1;
                     reason = HOLD_NON_FINITE;
+                    flags |= rec::CYCLE_LAW_FAULT;
                 }
             } else {
                 cmd = self.last_run;
                 self.stats.repeated_commands += 1;
+                flags |= rec::CYCLE_REPEATED;
             }
         }
         let run = reason == 0;
@@ -771,7 +800,71 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 self.log_row(&s, t, &cmd, ran);
             }
         }
+        if self.rec.is_some() {
+            flags |= if received.is_some() { rec::CYCLE_RECEIVED } else { 0 }
+                | if v.fresh { rec::CYCLE_FRESH } else { 0 }
+                | if ran { rec::CYCLE_LAW_RAN } else { 0 }
+                | if v.rearmed { rec::CYCLE_REARMED } else { 0 };
+            self.record_cycle(t_read_ns, received.as_ref(), last.as_ref(), &cmd, reason, flags, ran);
+        }
         cmd
+    }
+
+    /// Copies this cycle into the flight recorder's ring.
+    ///
+    /// Real-time safe: no allocation, no syscall.
+    #[inline]
+    fn record_cycle(
+        &mut self,
+        t_read_ns: u64,
+        received: Option<&PlantState>,
+        last: Option<&PlantState>,
+        cmd: &Command,
+        reason: u32,
+        mut flags: u32,
+        ran: bool,
+    ) {
+        let d = *self.law.diagnostics();
+        let (des, error, q) = match last {
+            Some(s) if ran => (d.desired, d.error, s.q),
+            Some(s) => {
+                let des = self.desired(s);
+                (des, core::array::from_fn(|i| des.q[i] - s.q[i]), s.q)
+            }
+            None => (Desired::default(), [0.0; 6], [0.0; 6]),
+        };
+        if last.is_some() {
+            flags |= rec::CYCLE_HAS_STATE;
+        }
+        let c = ControllerCycle {
+            seq: 0,
+            t_read_ns,
+            wake_ns: if self.cfg.mode == LoopMode::Realtime {
+                self.wake_last_ns
+            } else {
+                t_read_ns
+            },
+            wake_latency_ns: self.wake_latency_last,
+            compute_ns: self.compute_last,
+            state_age_ns: last.map_or(0, |s| t_read_ns.saturating_sub(s.stamp_ns)),
+            overruns: self.stats.overruns,
+            flags,
+            hold_reason: reason,
+            state: received.copied().unwrap_or_else(PlantState::zeroed),
+            command: *cmd,
+            sim_time_ns: last.map_or(0, |s| s.sim_time_ns),
+            q_des: des.q,
+            qd_des: des.qd,
+            qdd_des: des.qdd,
+            error,
+            q,
+            rho_hat: d.rho_hat,
+            w_norm: d.w_norm,
+            traj_active_seq: self.follower.active_seq(),
+        };
+        if let Some(r) = self.rec.as_mut() {
+            r.cycle(&c);
+        }
     }
 
     #[inline]
@@ -877,6 +970,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             let wake = self.clock.now_ns();
             let lat = wake.saturating_sub(next);
             self.wake_max = self.wake_max.max(lat);
+            self.wake_latency_last = lat;
+            self.wake_last_ns = wake;
             self.record(metric::WAKE, lat);
             if let Some(p) = self.prev_wake_ns {
                 self.record(metric::PERIOD, wake.saturating_sub(p));
@@ -988,6 +1083,10 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         let now = self.clock.now_ns();
         let c = self.hold_command();
         let c = self.publish(c, now);
+        if self.rec.is_some() {
+            let last = self.safety.last_state().copied();
+            self.record_cycle(now, None, last.as_ref(), &c, HOLD_SHUTDOWN, rec::CYCLE_SHUTDOWN, false);
+        }
         self.publish_status(now, HOLD_SHUTDOWN);
         c
     }

@@ -11,6 +11,7 @@ pub mod kinematics;
 pub mod latency;
 pub mod linalg;
 pub mod params;
+pub mod record;
 pub mod rt;
 pub mod scenario;
 pub mod trajlog;

@@ -51,14 +51,32 @@ pub fn header() -> String {
     h
 }
 
-/// Writes `rows` with the header. Not real-time safe (formats and allocates).
-pub fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
-    let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    let io = |e: std::io::Error| format!("{}: {e}", path.display());
-    writeln!(w, "{}", header()).map_err(io)?;
-    for r in rows {
-        let mut line = format!("{:.6}", r.t);
+/// A `trajectory.csv` written row by row (flushed when dropped).
+/// Not real-time safe (formats and allocates).
+#[derive(Debug)]
+pub struct CsvWriter {
+    w: std::io::BufWriter<std::fs::File>,
+    path: std::path::PathBuf,
+    line: String,
+}
+
+impl CsvWriter {
+    /// Creates `path` and writes the header.
+    pub fn create(path: &Path) -> Result<Self, String> {
+        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let mut w = std::io::BufWriter::new(f);
+        writeln!(w, "{}", header()).map_err(|e| format!("{}: {e}", path.display()))?;
+        Ok(Self {
+            w,
+            path: path.to_path_buf(),
+            line: String::with_capacity(512),
+        })
+    }
+
+    /// Appends one row.
+    pub fn push(&mut self, r: &Row) -> Result<(), String> {
+        self.line.clear();
+        write!(self.line, "{:.6}", r.t).unwrap();
         for v in
             r.q.iter()
                 .chain(&r.q_des)
@@ -66,12 +84,27 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
                 .chain(&r.wheel_rate)
                 .chain(&r.arm_torque)
         {
-            write!(line, ",{v:.9e}").unwrap();
+            write!(self.line, ",{v:.9e}").unwrap();
         }
-        write!(line, ",{:.9e}", r.w_norm).unwrap();
-        writeln!(w, "{line}").map_err(io)?;
+        write!(self.line, ",{:.9e}", r.w_norm).unwrap();
+        writeln!(self.w, "{}", self.line).map_err(|e| format!("{}: {e}", self.path.display()))
     }
-    w.flush().map_err(io)
+
+    /// Writes out what is buffered.
+    pub fn flush(&mut self) -> Result<(), String> {
+        self.w
+            .flush()
+            .map_err(|e| format!("{}: {e}", self.path.display()))
+    }
+}
+
+/// Writes `rows` with the header. Not real-time safe (formats and allocates).
+pub fn write_csv(path: &Path, rows: &[Row]) -> Result<(), String> {
+    let mut w = CsvWriter::create(path)?;
+    for r in rows {
+        w.push(r)?;
+    }
+    w.flush()
 }
 
 /// Reads a file written by [`write_csv`] (checks the header).
