@@ -14,6 +14,8 @@ use cli::CliError;
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
 mod cmd_model;
+mod cmd_record;
+mod cmd_replay;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;
@@ -38,6 +40,10 @@ enum Command {
     Run(cmd_run::Args),
     /// Benchmark omm's timing against cyclictest and a raw iceoryx2 ping-pong; RESULTS.md, .hgrm, plots.
     Bench(cmd_bench::Args),
+    /// The flight record of a run: recover a killed run's record, export it.
+    Record(cmd_record::Args),
+    /// Re-run the law over a controller record; compare every command bit for bit.
+    Replay(cmd_replay::Args),
     /// Command a running omm-controller --reference trajectory: send a waypoint file (CSV or TOML).
     Trajectory(cmd_trajectory::Args),
 }
@@ -54,5 +60,7 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Sim(args) => cmd_sim::run(args),
         Command::Bench(args) => cmd_bench::run(args),
         Command::Trajectory(args) => cmd_trajectory::run(args),
+        Command::Record(args) => cmd_record::run(args),
+        Command::Replay(args) => cmd_replay::run(args),
     }
 }

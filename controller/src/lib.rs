@@ -12,6 +12,7 @@
 //!   and IPC behind traits.
 //! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
 //! * [`recorder`]: the flight recorder (ring files → `record.mcap`).
+//! * [`replay`]: re-running the law over a record, command by command.
 //! * [`alloc_count`]: the counting global allocator of the binary
 //!   (re-exported from `omm_shared`, which the plant shares).
 
@@ -20,6 +21,7 @@ pub mod config;
 pub mod law;
 pub mod rbf;
 pub mod recorder;
+pub mod replay;
 pub mod riccati;
 pub mod runtime;
 pub mod safety;

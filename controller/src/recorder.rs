@@ -153,3 +153,268 @@ pub fn start_writer(
     let r = Recorder::start(&mcap, rec.sources(), info, RecorderTiming::default(), on_record)?;
     Ok((r, mcap))
 }
+
+/// Counts and statistics derived from a controller record, the way the
+/// process counts them (for the `summary.json` of a run that could not
+/// write its own, and to check the two agree).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecordSummary {
+    /// Loop cycles (the final Hold not included).
+    pub cycles: u64,
+    /// Cycles that sent Hold.
+    pub hold_cycles: u64,
+    /// Cycles that sent Run.
+    pub run_cycles: u64,
+    /// Run cycles computed from a new state.
+    pub law_updates: u64,
+    /// Run cycles that repeated the last command.
+    pub repeated_commands: u64,
+    /// Non-finite law outputs.
+    pub law_faults: u64,
+    /// Commands sent (the final Hold included).
+    pub commands_sent: u64,
+    /// New states received.
+    pub states_received: u64,
+    /// Missed periods (realtime).
+    pub overruns: u64,
+    /// The run ended with its final Hold (false: it was killed).
+    pub clean_end: bool,
+    /// Tracking statistics over law cycles with `t ≥ settle_s`.
+    pub tracking: crate::runtime::TrackingSummary,
+    /// Latency percentiles [ns].
+    pub latency_ns: crate::runtime::LatencySummary,
+    /// Trajectory time of the first and last new state [s].
+    pub sim_time_s: [f64; 2],
+    /// Trajectory messages accepted / refused.
+    pub trajectories_accepted: u64,
+    /// Trajectory messages refused.
+    pub trajectories_refused: u64,
+    /// Unix-epoch ns of the first and last record.
+    pub log_time_ns: [u64; 2],
+}
+
+/// Reads a controller record and derives its [`RecordSummary`]; with `csv`,
+/// also writes `trajectory.csv` (every `log_every`-th new state, from the
+/// record's metadata unless `every` is given). Not real-time safe.
+pub fn summarize(
+    path: &Path,
+    csv: Option<&Path>,
+    every: Option<u32>,
+) -> Result<(RecordSummary, omm_shared::record::file::ReadInfo), String> {
+    use crate::runtime::{Histograms, LatencySummary};
+    use omm_shared::abi::MODE_HOLD;
+    use omm_shared::record::{CYCLE_HAS_STATE, CYCLE_LAW_FAULT, CYCLE_LAW_RAN, CYCLE_REPEATED, CYCLE_SHUTDOWN};
+    use omm_shared::trajlog::TrackingAcc;
+    // The settle time and decimation come from the metadata, which precedes
+    // every message: read it first with a cheap probe of the file's start.
+    let meta_every = std::cell::Cell::new(None::<u32>);
+    let settle = std::cell::Cell::new(None::<f64>);
+    let realtime = std::cell::Cell::new(false);
+    let mut h = Histograms::new();
+    let mut acc: Option<TrackingAcc> = None;
+    let mut s = RecordSummary {
+        cycles: 0,
+        hold_cycles: 0,
+        run_cycles: 0,
+        law_updates: 0,
+        repeated_commands: 0,
+        law_faults: 0,
+        commands_sent: 0,
+        states_received: 0,
+        overruns: 0,
+        clean_end: false,
+        tracking: TrackingAcc::new(0.0).finish().into(),
+        latency_ns: LatencySummary {
+            wake: h.wake.percentiles(),
+            period: h.period.percentiles(),
+            compute: h.compute.percentiles(),
+            state_age: h.state_age.percentiles(),
+        },
+        sim_time_s: [0.0; 2],
+        trajectories_accepted: 0,
+        trajectories_refused: 0,
+        log_time_ns: [0; 2],
+    };
+    let mut first_sim = None;
+    let mut prev_wake: Option<u64> = None;
+    let mut writer: Option<(CsvWriter, Decimator)> = None;
+    let mut csv_err = None;
+    let mut started = false;
+    let info = omm_shared::record::file::read_record_with(
+        path,
+        |run| {
+            let m = &run.metadata;
+            meta_every.set(m.get("log_every").and_then(|v| v.parse::<u32>().ok()));
+            settle.set(m.get("settle_s").and_then(|v| v.parse::<f64>().ok()));
+            realtime.set(m.get("mode").map(String::as_str) == Some("realtime"));
+        },
+        |m| {
+            if m.topic == TrajectoryEvent::TOPIC {
+                let e = TrajectoryEvent::from_bytes(m.record).ok_or("bad trajectory event size")?;
+                if e.outcome == 0 {
+                    s.trajectories_accepted += 1;
+                } else {
+                    s.trajectories_refused += 1;
+                }
+                return Ok(());
+            }
+            if m.topic != ControllerCycle::TOPIC {
+                return Ok(());
+            }
+            let c = ControllerCycle::from_bytes(m.record).ok_or_else(|| {
+                format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<ControllerCycle>())
+            })?;
+            if !started {
+                started = true;
+                s.log_time_ns[0] = m.log_time;
+                if let Some(p) = csv {
+                    match CsvWriter::create(p) {
+                        Ok(w) => writer = Some((w, Decimator::new(every.or(meta_every.get()).unwrap_or(1)))),
+                        Err(e) => csv_err = Some(e),
+                    }
+                }
+            }
+            s.log_time_ns[1] = m.log_time;
+            s.commands_sent += 1;
+            if c.flags & CYCLE_SHUTDOWN != 0 {
+                s.clean_end = true;
+                return Ok(());
+            }
+            s.cycles += 1;
+            if c.command.mode == MODE_HOLD || c.hold_reason != 0 {
+                s.hold_cycles += 1;
+            } else {
+                s.run_cycles += 1;
+            }
+            if c.flags & CYCLE_LAW_RAN != 0 {
+                s.law_updates += 1;
+                let t = c.sim_time_ns as f64 * 1e-9;
+                acc.get_or_insert_with(|| TrackingAcc::new(settle.get().unwrap_or(0.0))).add(t, &c.error);
+            }
+            if c.flags & CYCLE_REPEATED != 0 {
+                s.repeated_commands += 1;
+            }
+            if c.flags & CYCLE_LAW_FAULT != 0 {
+                s.law_faults += 1;
+            }
+            s.overruns = c.overruns;
+            h.compute.record(c.compute_ns);
+            if c.flags & CYCLE_HAS_STATE != 0 {
+                h.state_age.record(c.state_age_ns);
+            }
+            if realtime.get() {
+                h.wake.record(c.wake_latency_ns);
+                if let Some(p) = prev_wake {
+                    h.period.record(c.wake_ns.saturating_sub(p));
+                }
+                prev_wake = Some(c.wake_ns);
+            } else if c.flags & omm_shared::record::CYCLE_RECEIVED != 0 {
+                if let Some(p) = prev_wake {
+                    h.period.record(c.t_read_ns.saturating_sub(p));
+                }
+                prev_wake = Some(c.t_read_ns);
+            }
+            if c.flags & CYCLE_FRESH != 0 {
+                s.states_received += 1;
+                let t = c.sim_time_ns as f64 * 1e-9;
+                first_sim.get_or_insert(t);
+                s.sim_time_s = [first_sim.unwrap_or(t), t];
+            }
+            if let Some((w, d)) = writer.as_mut() {
+                if let Some(row) = d.take(&c) {
+                    if let Err(e) = w.push(&row) {
+                        csv_err.get_or_insert(e);
+                    }
+                }
+            }
+            Ok(())
+        },
+    )?;
+    if let Some((mut w, _)) = writer {
+        if let Err(e) = w.flush() {
+            csv_err.get_or_insert(e);
+        }
+    }
+    if let Some(e) = csv_err {
+        return Err(e);
+    }
+    if info.run.metadata.get("program").map(String::as_str) != Some("omm-controller") {
+        return Err(format!("{}: not a controller record", path.display()));
+    }
+    s.tracking = acc.unwrap_or_else(|| TrackingAcc::new(settle.get().unwrap_or(0.0))).finish().into();
+    s.latency_ns = LatencySummary {
+        wake: h.wake.percentiles(),
+        period: h.period.percentiles(),
+        compute: h.compute.percentiles(),
+        state_age: h.state_age.percentiles(),
+    };
+    Ok((s, info))
+}
+
+/// What `omm record recover` did in one `controller/` folder.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecoveredDir {
+    /// The MCAP completion.
+    pub mcap: omm_shared::record::file::RecoverReport,
+    /// `summary.json` was written from the record (the process had not).
+    pub wrote_summary: bool,
+    /// The derived counts.
+    pub summary: RecordSummary,
+}
+
+/// Completes `dir/record.mcap` from `dir/record.ring` and
+/// `dir/trajectory.ring`, rewrites `dir/trajectory.csv` from the record and,
+/// when the process did not write one, `dir/summary.json`. Idempotent.
+/// Not real-time safe.
+pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
+    use omm_shared::record::ring::RingReader;
+    let mcap = dir.join(files::MCAP);
+    if !mcap.exists() {
+        return Err(format!(
+            "{}: no record (the controller stopped before its recorder started)",
+            mcap.display()
+        ));
+    }
+    let rings: Vec<Box<dyn RingSource>> = vec![
+        Box::new(
+            RingReader::<ControllerCycle>::open(&dir.join(files::CYCLE_RING))
+                .map_err(|e| e.to_string())?,
+        ),
+        Box::new(
+            RingReader::<TrajectoryEvent>::open(&dir.join(files::TRAJECTORY_RING))
+                .map_err(|e| e.to_string())?,
+        ),
+    ];
+    let rep = omm_shared::record::file::recover(&mcap, rings)?;
+    let (summary, info) = summarize(&mcap, Some(&dir.join("trajectory.csv")), None)?;
+    let spath = dir.join("summary.json");
+    let own = std::fs::read_to_string(&spath)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v.get("recovered_from_record").is_none());
+    let mut wrote = false;
+    if !own {
+        let mut v = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+        if let Some(o) = v.as_object_mut() {
+            o.insert("recovered_from_record".into(), serde_json::Value::Bool(true));
+            o.insert(
+                "stop".into(),
+                serde_json::Value::String(if summary.clean_end { "recorded_end" } else { "killed" }.into()),
+            );
+            for k in ["program", "robot", "mode", "controller", "reference", "scenario", "period_ns"] {
+                if let Some(x) = info.run.metadata.get(k) {
+                    o.insert(k.into(), serde_json::Value::String(x.clone()));
+                }
+            }
+            o.insert("record".into(), serde_json::to_value(&rep).map_err(|e| e.to_string())?);
+        }
+        std::fs::write(&spath, serde_json::to_string_pretty(&v).unwrap_or_default() + "\n")
+            .map_err(|e| format!("{}: {e}", spath.display()))?;
+        wrote = true;
+    }
+    Ok(RecoveredDir {
+        mcap: rep,
+        wrote_summary: wrote,
+        summary,
+    })
+}

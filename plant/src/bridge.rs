@@ -123,6 +123,8 @@ use omm_shared::alloc_count::{self, AllocStats, LoopCounter};
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Sender};
 use omm_shared::latency::LatencyHistogram;
 use omm_shared::rt;
+use omm_shared::record::ring::RingWriter;
+use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
 use std::fmt;
 use std::path::Path;
@@ -370,8 +372,14 @@ impl From<IpcError> for BridgeError {
     }
 }
 
-/// What the runtime makes of the command in force.
+/// `PlantCycle.reason` of a lockstep period stepped in the safe state
+/// because no answer came (the [`Verdict`] codes are 0..=4).
+pub const REASON_LOCKSTEP_TIMEOUT: u32 = 5;
+
+/// What the runtime makes of the command in force (`as u32`: the
+/// `PlantCycle.reason` code of the record).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
 pub enum Verdict {
     /// Apply it.
     Apply,
@@ -621,6 +629,12 @@ pub struct Bridge<B: Backend> {
     counting_active: bool,
     /// Seq of the last command handed to the backend (0: none yet).
     last_written_seq: u64,
+    /// The flight recorder's ring (None: off).
+    rec: Option<RingWriter<PlantCycle>>,
+    /// What the last actuation applied (for the record).
+    rec_cmd: Command,
+    rec_flags: u32,
+    rec_reason: u32,
     // Declared last: dropped after the ports.
     _state_ch: Channel<PlantState>,
     _cmd_ch: Channel<Command>,
@@ -685,10 +699,21 @@ impl<B: Backend> Bridge<B> {
             alloc,
             counting_active: alloc_count::counting_active(),
             last_written_seq: 0,
+            rec: None,
+            rec_cmd: Command::zeroed(),
+            rec_flags: 0,
+            rec_reason: 0,
             _state_ch: state_ch,
             _cmd_ch: cmd_ch,
             _node: node,
         })
+    }
+
+    /// Records every period (state published, command applied, safe state)
+    /// into `ring` (`DIR/plant/record.ring`, see `crate::recorder`). Call
+    /// before [`Bridge::run`].
+    pub fn set_recorder(&mut self, ring: RingWriter<PlantCycle>) {
+        self.rec = Some(ring);
     }
 
     /// The backend.
@@ -744,6 +769,17 @@ impl<B: Backend> Bridge<B> {
             self.stats.send_errors += 1;
         }
         self.stats.states_published += 1;
+        if let Some(r) = self.rec.as_mut() {
+            r.push(&PlantCycle {
+                seq: 0,
+                stamp_ns: self.state.stamp_ns,
+                safe_state_cycles: self.stats.safe_state_cycles,
+                flags: self.rec_flags,
+                reason: self.rec_reason,
+                state: self.state,
+                command: self.rec_cmd,
+            });
+        }
     }
 
     /// Re-sends the current state unchanged (a controller just connected).
@@ -770,6 +806,7 @@ impl<B: Backend> Bridge<B> {
 
     /// The actuation for a verdict, with the counters and the applied seq.
     fn decide(&mut self, cmd: Option<&Command>, verdict: Verdict) -> (Actuation, u64, bool) {
+        self.rec_reason = verdict as u32;
         match verdict {
             Verdict::Apply => {
                 let c = cmd.expect("Apply implies a command");
@@ -809,6 +846,16 @@ impl<B: Backend> Bridge<B> {
         }
         self.backend.write(act);
         self.backend.advance(self.cfg.period_ns);
+        match cmd.filter(|_| !safe) {
+            Some(c) => {
+                self.rec_cmd = *c;
+                self.rec_flags = PLANT_COMMAND_APPLIED;
+            }
+            None => {
+                self.rec_cmd = Command::zeroed();
+                self.rec_flags = PLANT_SAFE_STATE;
+            }
+        }
     }
 
     /// Realtime and lockstep: actuate, then sense and publish.
@@ -999,6 +1046,7 @@ impl<B: Backend> Bridge<B> {
                     (act, Some(cmd), applied, safe)
                 }
                 Ok(None) => {
+                    self.rec_reason = REASON_LOCKSTEP_TIMEOUT;
                     self.stats.lockstep_timeouts += 1;
                     self.stats.safe_state_cycles += 1;
                     (Actuation::SAFE, None, 0, true)

@@ -4,6 +4,7 @@
 
 pub mod bridge;
 pub mod cli;
+pub mod recorder;
 pub mod sim;
 
 pub use bridge::{Backend, Bridge, BridgeConfig, Mode, SimBackend};

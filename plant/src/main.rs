@@ -17,6 +17,8 @@
 
 use clap::Parser;
 use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
+use omm_plant::recorder;
+use omm_shared::record::file::RunInfo;
 use omm_shared::alloc_count::CountingAlloc;
 use omm_shared::rt;
 use omm_shared::scenario::Scenario;
@@ -134,8 +136,29 @@ fn main() -> ExitCode {
         eprintln!("omm-plant: {e}");
         return ExitCode::from(1);
     }
-    let bridge = match Bridge::new(cfg, backend) {
+    let mut bridge = match Bridge::new(cfg.clone(), backend) {
         Ok(b) => b,
+        Err(e) => {
+            eprintln!("omm-plant: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    // The flight recorder: DIR/plant/record.ring → DIR/plant/record.mcap.
+    let plant_dir = args.out.join("plant");
+    let writer = match recorder::create_ring(&plant_dir) {
+        Ok(ring) => {
+            let info = run_info(&args, &cfg, &scenario);
+            match recorder::start_writer(&ring, &plant_dir, &info) {
+                Ok(w) => {
+                    bridge.set_recorder(ring);
+                    w
+                }
+                Err(e) => {
+                    eprintln!("omm-plant: {e}");
+                    return ExitCode::from(1);
+                }
+            }
+        }
         Err(e) => {
             eprintln!("omm-plant: {e}");
             return ExitCode::from(1);
@@ -162,6 +185,13 @@ fn main() -> ExitCode {
     let result = bridge.run(&rt::stop_requested);
     // Leave SCHED_FIFO before writing files.
     rt::set_normal_priority();
+    let rec = writer.finish();
+    if let Some(e) = &rec.error {
+        eprintln!(
+            "omm-plant: {e}; the ring still holds the last periods: `omm record recover {}`",
+            args.out.display()
+        );
+    }
     match bridge::write_outputs(&args.out, &result) {
         Ok(paths) => {
             let s = &result.stats;
@@ -188,5 +218,30 @@ fn main() -> ExitCode {
             eprintln!("omm-plant: {e}");
             ExitCode::from(1)
         }
+    }
+}
+
+/// The plant's run description inside its record.
+fn run_info(args: &Args, cfg: &BridgeConfig, scenario: &Scenario) -> RunInfo {
+    let scen_toml = toml::to_string(scenario).unwrap_or_default();
+    let mut m = std::collections::BTreeMap::new();
+    for (k, v) in [
+        ("program", "omm-plant".to_string()),
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("robot", cfg.robot.clone()),
+        ("mode", cfg.mode.name().to_string()),
+        ("scenario", scenario.name.clone()),
+        ("period_ns", cfg.period_ns.to_string()),
+        ("deadline_ns", cfg.deadline_ns.to_string()),
+        ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
+        ("duration_ns", cfg.duration_ns.map_or("0".into(), |d| d.to_string())),
+        ("args", format!("{args:?}")),
+        ("scenario_toml", scen_toml.clone()),
+    ] {
+        m.insert(k.to_string(), v);
+    }
+    RunInfo {
+        metadata: m,
+        attachments: vec![("scenario.toml".into(), "application/toml".into(), scen_toml.into_bytes())],
     }
 }

@@ -210,6 +210,16 @@ pub struct ReadInfo {
 /// record, is an error naming the file and the problem.
 pub fn read_record(
     path: &Path,
+    on_msg: impl FnMut(Msg<'_>) -> Result<(), String>,
+) -> Result<ReadInfo, String> {
+    read_record_with(path, |_| {}, on_msg)
+}
+
+/// [`read_record`], calling `on_run` with the run description as soon as
+/// it is read (before the first message of a file written by [`Recorder`]).
+pub fn read_record_with(
+    path: &Path,
+    mut on_run: impl FnMut(&RunInfo),
     mut on_msg: impl FnMut(Msg<'_>) -> Result<(), String>,
 ) -> Result<ReadInfo, String> {
     let p = path.display();
@@ -271,7 +281,10 @@ pub fn read_record(
                 .map_err(|e| format!("{p}: {e}"))?;
                 info.messages += 1;
             }
-            Record::Metadata(m) if m.name == RUN_METADATA => info.run.metadata = m.metadata,
+            Record::Metadata(m) if m.name == RUN_METADATA => {
+                info.run.metadata = m.metadata;
+                on_run(&info.run);
+            }
             Record::Attachment { header, data, .. } => {
                 info.run
                     .attachments

@@ -1,0 +1,62 @@
+//! `omm replay FILE.mcap`: re-runs the law over a controller record and
+//! compares every command with the recorded one, bit for bit
+//! (`docs/recording.md`). Exit 0 only when all are identical.
+
+use crate::cli::CliError;
+use clap::Args as ClapArgs;
+use omm_controller::replay::{replay, ReplayOptions};
+use omm_shared::scenario::{ControllerKind, Scenario};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// `omm replay`.
+#[derive(Debug, ClapArgs)]
+pub struct Args {
+    /// A controller record (`<out>/controller/record.mcap`).
+    file: PathBuf,
+    /// Replay with this scenario (gains, trajectory) instead of the recorded one.
+    #[arg(long, value_name = "FILE")]
+    scenario: Option<String>,
+    /// Replay with this controller instead of the recorded one.
+    #[arg(long, value_name = "ahc|ctc|tde")]
+    controller: Option<String>,
+}
+
+/// Runs `omm replay`.
+pub fn run(args: Args) -> Result<ExitCode, CliError> {
+    let scenario = match &args.scenario {
+        Some(s) => Some(Scenario::load(s).map_err(|e| CliError::arg("--scenario", e))?),
+        None => None,
+    };
+    let controller = match &args.controller {
+        Some(c) => Some(ControllerKind::parse(c).ok_or_else(|| {
+            CliError::arg("--controller", format!("'{c}' must be ahc, ctc or tde"))
+        })?),
+        None => None,
+    };
+    let t0 = std::time::Instant::now();
+    let r = replay(&args.file, &ReplayOptions { scenario, controller }).map_err(CliError::msg)?;
+    let wall = t0.elapsed().as_secs_f64();
+    println!("replayed {} commands: {} identical", r.commands, r.identical);
+    if let Some(m) = &r.first_mismatch {
+        println!(
+            "first mismatch: cycle {}, field {}: recorded {}, replayed {}",
+            m.cycle, m.field, m.recorded, m.replayed
+        );
+    }
+    println!(
+        "{} run, {} trajectory message(s); {:.2} s ({:.0} cycles/s){}",
+        r.mode,
+        r.trajectories,
+        wall,
+        r.commands as f64 / wall.max(1e-9),
+        r.cut_short
+            .as_ref()
+            .map_or(String::new(), |c| format!("; the file {c}: `omm record recover` completes it"))
+    );
+    Ok(if r.commands > 0 && r.identical == r.commands {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}

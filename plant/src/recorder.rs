@@ -1,0 +1,139 @@
+//! The plant/bridge runtime's flight recorder (`docs/recording.md`): one
+//! [`PlantCycle`] per period (the state published, the command applied,
+//! the safe state) into `DIR/plant/record.ring`, appended by a writer
+//! thread to `DIR/plant/record.mcap`; [`recover_dir`] completes the MCAP of
+//! a killed plant.
+
+use omm_shared::abi::Command;
+use omm_shared::record::file::{Recorder, RecorderTiming, RingSource, RunInfo};
+use omm_shared::record::ring::{RingError, RingReader, RingWriter};
+use omm_shared::record::{PlainRecord, PlantCycle, PLANT_SAFE_STATE};
+use std::path::Path;
+
+/// The MCAP record in `DIR/plant/`.
+pub const MCAP: &str = "record.mcap";
+/// The ring in `DIR/plant/`.
+pub const RING: &str = "record.ring";
+/// Periods the ring holds (16.4 s at 1 kHz, 6.0 MiB).
+pub const RING_PERIODS: u64 = 16_384;
+
+/// Creates the ring in `dir` (written and locked). Not real-time safe.
+pub fn create_ring(dir: &Path) -> Result<RingWriter<PlantCycle>, RingError> {
+    RingWriter::create(&dir.join(RING), RING_PERIODS)
+}
+
+/// Starts the writer thread into `dir/record.mcap`. Not real-time safe.
+pub fn start_writer(
+    ring: &RingWriter<PlantCycle>,
+    dir: &Path,
+    info: &RunInfo,
+) -> Result<Recorder, String> {
+    let src: Vec<Box<dyn RingSource>> = vec![Box::new(ring.reader())];
+    Recorder::start(
+        &dir.join(MCAP),
+        src,
+        info,
+        RecorderTiming::default(),
+        Box::new(|_, _| {}),
+    )
+}
+
+/// Counts derived from a plant record.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct PlantSummary {
+    /// Periods recorded (states published).
+    pub periods: u64,
+    /// Periods whose state followed a step in the safe state.
+    pub safe_state_cycles: u64,
+    /// Safe-state periods: `[first seq, last seq]` of each run of them.
+    pub safe_state_periods: Vec<[u64; 2]>,
+    /// Distinct commands applied.
+    pub commands_applied: u64,
+    /// Simulated time of the last state [s].
+    pub sim_time_s: f64,
+}
+
+/// Reads a plant record. Not real-time safe.
+pub fn summarize(path: &Path) -> Result<PlantSummary, String> {
+    let mut s = PlantSummary::default();
+    let mut last_cmd: Command = Command::zeroed();
+    let mut open: Option<[u64; 2]> = None;
+    let info = omm_shared::record::file::read_record(path, |m| {
+        if m.topic != PlantCycle::TOPIC {
+            return Ok(());
+        }
+        let c = PlantCycle::from_bytes(m.record).ok_or_else(|| {
+            format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<PlantCycle>())
+        })?;
+        s.periods += 1;
+        s.sim_time_s = c.state.sim_time_ns as f64 * 1e-9;
+        if c.flags & PLANT_SAFE_STATE != 0 && c.seq > 1 {
+            s.safe_state_cycles += 1;
+            open = Some(match open {
+                Some([a, _]) => [a, c.seq],
+                None => [c.seq, c.seq],
+            });
+        } else if let Some(p) = open.take() {
+            s.safe_state_periods.push(p);
+        }
+        if c.command.seq != 0 && c.command.seq != last_cmd.seq {
+            s.commands_applied += 1;
+            last_cmd = c.command;
+        }
+        Ok(())
+    })?;
+    if let Some(p) = open {
+        s.safe_state_periods.push(p);
+    }
+    if info.run.metadata.get("program").map(String::as_str) != Some("omm-plant") {
+        return Err(format!("{}: not a plant record", path.display()));
+    }
+    Ok(s)
+}
+
+/// What `omm record recover` did in one `plant/` folder.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RecoveredDir {
+    /// The MCAP completion.
+    pub mcap: omm_shared::record::file::RecoverReport,
+    /// `summary.json` was written from the record.
+    pub wrote_summary: bool,
+    /// The derived counts.
+    pub summary: PlantSummary,
+}
+
+/// Completes `dir/record.mcap` from `dir/record.ring` and, when the process
+/// did not write one, writes `dir/summary.json`. Idempotent.
+pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
+    let mcap = dir.join(MCAP);
+    if !mcap.exists() {
+        return Err(format!("{}: no record (the plant stopped before its recorder started)", mcap.display()));
+    }
+    let ring = RingReader::<PlantCycle>::open(&dir.join(RING)).map_err(|e| e.to_string())?;
+    let rep = omm_shared::record::file::recover(&mcap, vec![Box::new(ring)])?;
+    let summary = summarize(&mcap)?;
+    let spath = dir.join("summary.json");
+    let own = std::fs::read_to_string(&spath)
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .is_some_and(|v| v.get("recovered_from_record").is_none());
+    if !own {
+        let v = serde_json::json!({
+            "recovered_from_record": true,
+            "stop": "killed",
+            "record": rep,
+            "periods": summary.periods,
+            "safe_state_cycles": summary.safe_state_cycles,
+            "safe_state_periods": summary.safe_state_periods,
+            "commands_applied": summary.commands_applied,
+            "sim_time_s": summary.sim_time_s,
+        });
+        std::fs::write(&spath, serde_json::to_string_pretty(&v).unwrap_or_default() + "\n")
+            .map_err(|e| format!("{}: {e}", spath.display()))?;
+    }
+    Ok(RecoveredDir {
+        mcap: rep,
+        wrote_summary: !own,
+        summary,
+    })
+}
