@@ -57,7 +57,13 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             every,
             config,
             scenario,
-        } => export(&file, csv.as_deref(), every, config.as_deref(), scenario.as_deref()),
+        } => export(
+            &file,
+            csv.as_deref(),
+            every,
+            config.as_deref(),
+            scenario.as_deref(),
+        ),
     }
 }
 
@@ -95,7 +101,11 @@ fn recover(dir: &Path) -> Result<ExitCode, CliError> {
                 r.summary.hold_cycles,
                 r.summary.law_updates,
                 r.summary.commands_sent,
-                if r.summary.clean_end { "with the final Hold" } else { "by a kill (no final Hold)" }
+                if r.summary.clean_end {
+                    "with the final Hold"
+                } else {
+                    "by a kill (no final Hold)"
+                }
             );
         } else {
             let r = omm_plant::recorder::recover_dir(&d).map_err(CliError::msg)?;
@@ -111,7 +121,10 @@ fn recover(dir: &Path) -> Result<ExitCode, CliError> {
 
 fn print_recovered(r: &omm_shared::record::file::RecoverReport, wrote: bool, d: &Path) {
     if r.already_complete {
-        println!("{}: complete, nothing to recover ({} messages)", r.file, r.from_file);
+        println!(
+            "{}: complete, nothing to recover ({} messages)",
+            r.file, r.from_file
+        );
     } else {
         let added: u64 = r.from_rings.iter().map(|(_, s)| s.written).sum();
         let torn: u64 = r.from_rings.iter().map(|(_, s)| s.torn).sum();
@@ -145,8 +158,7 @@ fn export(
     if every == Some(0) {
         return Err(CliError::arg("--every", "must be in 1..=1000000"));
     }
-    let (s, info) =
-        omm_controller::recorder::summarize(file, csv, every).map_err(CliError::msg)?;
+    let (s, info) = omm_controller::recorder::summarize(file, csv, every).map_err(CliError::msg)?;
     for (out, key) in [(config, "config_toml"), (scenario, "scenario_toml")] {
         if let Some(out) = out {
             let text = info.run.metadata.get(key).ok_or_else(|| {
@@ -163,9 +175,9 @@ fn export(
             c.display(),
             s.cycles,
             s.states_received,
-            info.cut_short
-                .as_ref()
-                .map_or(String::new(), |m| format!("; the file {m}: run `omm record recover` on its folder"))
+            info.cut_short.as_ref().map_or(String::new(), |m| format!(
+                "; the file {m}: run `omm record recover` on its folder"
+            ))
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -35,9 +35,19 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         None => None,
     };
     let t0 = std::time::Instant::now();
-    let r = replay(&args.file, &ReplayOptions { scenario, controller }).map_err(CliError::msg)?;
+    let r = replay(
+        &args.file,
+        &ReplayOptions {
+            scenario,
+            controller,
+        },
+    )
+    .map_err(CliError::msg)?;
     let wall = t0.elapsed().as_secs_f64();
-    println!("replayed {} commands: {} identical", r.commands, r.identical);
+    println!(
+        "replayed {} commands: {} identical",
+        r.commands, r.identical
+    );
     if let Some(m) = &r.first_mismatch {
         println!(
             "first mismatch: cycle {}, field {}: recorded {}, replayed {}",
@@ -50,9 +60,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         r.trajectories,
         wall,
         r.commands as f64 / wall.max(1e-9),
-        r.cut_short
-            .as_ref()
-            .map_or(String::new(), |c| format!("; the file {c}: `omm record recover` completes it"))
+        r.cut_short.as_ref().map_or(String::new(), |c| format!(
+            "; the file {c}: `omm record recover` completes it"
+        ))
     );
     Ok(if r.commands > 0 && r.identical == r.commands {
         ExitCode::SUCCESS

@@ -22,17 +22,17 @@
 use clap::Parser;
 use omm_controller::alloc_count::{self, CountingAlloc};
 use omm_controller::config::{ConfigError, ControllerConfig, Mode, Reference};
+use omm_controller::recorder::{self, CycleRecorder};
 use omm_controller::runtime::{
     metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
 };
-use omm_controller::recorder::{self, CycleRecorder};
 use omm_controller::safety::SafetyConfig;
-use omm_shared::record::file::RunInfo;
 use omm_controller::{ArmLaw, LawConfig};
 use omm_shared::abi::{command_service, qos, state_service, status_service, trajectory_service};
 use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
+use omm_shared::record::file::RunInfo;
 use omm_shared::rt::{self, RtRequest};
 use omm_shared::scenario::{ControllerKind, Scenario};
 use std::path::{Path, PathBuf};
@@ -550,8 +550,16 @@ fn run_info(cfg: &ControllerConfig, scenario: &Scenario) -> RunInfo {
     RunInfo {
         metadata: m,
         attachments: vec![
-            ("config.toml".into(), "application/toml".into(), cfg_toml.into_bytes()),
-            ("scenario.toml".into(), "application/toml".into(), scen_toml.into_bytes()),
+            (
+                "config.toml".into(),
+                "application/toml".into(),
+                cfg_toml.into_bytes(),
+            ),
+            (
+                "scenario.toml".into(),
+                "application/toml".into(),
+                scen_toml.into_bytes(),
+            ),
         ],
     }
 }

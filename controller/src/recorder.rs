@@ -150,7 +150,13 @@ pub fn start_writer(
         }
     });
     let mcap = dir.join(files::MCAP);
-    let r = Recorder::start(&mcap, rec.sources(), info, RecorderTiming::default(), on_record)?;
+    let r = Recorder::start(
+        &mcap,
+        rec.sources(),
+        info,
+        RecorderTiming::default(),
+        on_record,
+    )?;
     Ok((r, mcap))
 }
 
@@ -203,7 +209,9 @@ pub fn summarize(
 ) -> Result<(RecordSummary, omm_shared::record::file::ReadInfo), String> {
     use crate::runtime::{Histograms, LatencySummary};
     use omm_shared::abi::MODE_HOLD;
-    use omm_shared::record::{CYCLE_HAS_STATE, CYCLE_LAW_FAULT, CYCLE_LAW_RAN, CYCLE_REPEATED, CYCLE_SHUTDOWN};
+    use omm_shared::record::{
+        CYCLE_HAS_STATE, CYCLE_LAW_FAULT, CYCLE_LAW_RAN, CYCLE_REPEATED, CYCLE_SHUTDOWN,
+    };
     use omm_shared::trajlog::TrackingAcc;
     // The settle time and decimation come from the metadata, which precedes
     // every message: read it first with a cheap probe of the file's start.
@@ -262,14 +270,22 @@ pub fn summarize(
                 return Ok(());
             }
             let c = ControllerCycle::from_bytes(m.record).ok_or_else(|| {
-                format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<ControllerCycle>())
+                format!(
+                    "{} message of {} bytes, expected {}",
+                    m.topic,
+                    m.record.len(),
+                    std::mem::size_of::<ControllerCycle>()
+                )
             })?;
             if !started {
                 started = true;
                 s.log_time_ns[0] = m.log_time;
                 if let Some(p) = csv {
                     match CsvWriter::create(p) {
-                        Ok(w) => writer = Some((w, Decimator::new(every.or(meta_every.get()).unwrap_or(1)))),
+                        Ok(w) => {
+                            writer =
+                                Some((w, Decimator::new(every.or(meta_every.get()).unwrap_or(1))))
+                        }
                         Err(e) => csv_err = Some(e),
                     }
                 }
@@ -289,7 +305,8 @@ pub fn summarize(
             if c.flags & CYCLE_LAW_RAN != 0 {
                 s.law_updates += 1;
                 let t = c.sim_time_ns as f64 * 1e-9;
-                acc.get_or_insert_with(|| TrackingAcc::new(settle.get().unwrap_or(0.0))).add(t, &c.error);
+                acc.get_or_insert_with(|| TrackingAcc::new(settle.get().unwrap_or(0.0)))
+                    .add(t, &c.error);
             }
             if c.flags & CYCLE_REPEATED != 0 {
                 s.repeated_commands += 1;
@@ -341,7 +358,10 @@ pub fn summarize(
     if info.run.metadata.get("program").map(String::as_str) != Some("omm-controller") {
         return Err(format!("{}: not a controller record", path.display()));
     }
-    s.tracking = acc.unwrap_or_else(|| TrackingAcc::new(settle.get().unwrap_or(0.0))).finish().into();
+    s.tracking = acc
+        .unwrap_or_else(|| TrackingAcc::new(settle.get().unwrap_or(0.0)))
+        .finish()
+        .into();
     s.latency_ns = LatencySummary {
         wake: h.wake.percentiles(),
         period: h.period.percentiles(),
@@ -396,20 +416,44 @@ pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
     if !own {
         let mut v = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
         if let Some(o) = v.as_object_mut() {
-            o.insert("recovered_from_record".into(), serde_json::Value::Bool(true));
+            o.insert(
+                "recovered_from_record".into(),
+                serde_json::Value::Bool(true),
+            );
             o.insert(
                 "stop".into(),
-                serde_json::Value::String(if summary.clean_end { "recorded_end" } else { "killed" }.into()),
+                serde_json::Value::String(
+                    if summary.clean_end {
+                        "recorded_end"
+                    } else {
+                        "killed"
+                    }
+                    .into(),
+                ),
             );
-            for k in ["program", "robot", "mode", "controller", "reference", "scenario", "period_ns"] {
+            for k in [
+                "program",
+                "robot",
+                "mode",
+                "controller",
+                "reference",
+                "scenario",
+                "period_ns",
+            ] {
                 if let Some(x) = info.run.metadata.get(k) {
                     o.insert(k.into(), serde_json::Value::String(x.clone()));
                 }
             }
-            o.insert("record".into(), serde_json::to_value(&rep).map_err(|e| e.to_string())?);
+            o.insert(
+                "record".into(),
+                serde_json::to_value(&rep).map_err(|e| e.to_string())?,
+            );
         }
-        std::fs::write(&spath, serde_json::to_string_pretty(&v).unwrap_or_default() + "\n")
-            .map_err(|e| format!("{}: {e}", spath.display()))?;
+        std::fs::write(
+            &spath,
+            serde_json::to_string_pretty(&v).unwrap_or_default() + "\n",
+        )
+        .map_err(|e| format!("{}: {e}", spath.display()))?;
         wrote = true;
     }
     Ok(RecoveredDir {

@@ -16,7 +16,9 @@ use crate::runtime::{Clock, Controller, LoopConfig, LoopMode, Ports};
 use crate::safety::SafetyConfig;
 use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::record::file::{read_record, ReadInfo};
-use omm_shared::record::{ControllerCycle, PlainRecord, TrajectoryEvent, CYCLE_RECEIVED, CYCLE_SHUTDOWN};
+use omm_shared::record::{
+    ControllerCycle, PlainRecord, TrajectoryEvent, CYCLE_RECEIVED, CYCLE_SHUTDOWN,
+};
 use omm_shared::scenario::{ControllerKind, Scenario};
 use std::collections::VecDeque;
 use std::path::Path;
@@ -105,7 +107,10 @@ impl Ports for ReplayPorts {
 }
 
 /// The recorded configuration and scenario (`omm.run` metadata).
-pub fn recorded_setup(path: &Path, info: &ReadInfo) -> Result<(ControllerConfig, Scenario), String> {
+pub fn recorded_setup(
+    path: &Path,
+    info: &ReadInfo,
+) -> Result<(ControllerConfig, Scenario), String> {
     let p = path.display();
     let m = &info.run.metadata;
     if m.get("program").map(String::as_str) != Some("omm-controller") {
@@ -151,13 +156,21 @@ fn compare(cycle: u64, rec: &Command, rep: &Command) -> Option<Mismatch> {
     for i in 0..6 {
         let (a, b) = (rec.wheel_rate[i], rep.wheel_rate[i]);
         if a.to_bits() != b.to_bits() {
-            return m(format!("wheel_rate[{i}]"), format!("{a:e}"), format!("{b:e}"));
+            return m(
+                format!("wheel_rate[{i}]"),
+                format!("{a:e}"),
+                format!("{b:e}"),
+            );
         }
     }
     for i in 0..3 {
         let (a, b) = (rec.arm_torque[i], rep.arm_torque[i]);
         if a.to_bits() != b.to_bits() {
-            return m(format!("arm_torque[{i}]"), format!("{a:e}"), format!("{b:e}"));
+            return m(
+                format!("arm_torque[{i}]"),
+                format!("{a:e}"),
+                format!("{b:e}"),
+            );
         }
     }
     None
@@ -170,8 +183,14 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
     let mut events = Vec::new();
     let info = read_record(path, |m| {
         if m.topic == TrajectoryEvent::TOPIC {
-            let e = TrajectoryEvent::from_bytes(m.record)
-                .ok_or_else(|| format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<TrajectoryEvent>()))?;
+            let e = TrajectoryEvent::from_bytes(m.record).ok_or_else(|| {
+                format!(
+                    "{} message of {} bytes, expected {}",
+                    m.topic,
+                    m.record.len(),
+                    std::mem::size_of::<TrajectoryEvent>()
+                )
+            })?;
             events.push(e);
         }
         Ok(())
@@ -230,7 +249,12 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
             return Ok(());
         }
         let c = ControllerCycle::from_bytes(m.record).ok_or_else(|| {
-            format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<ControllerCycle>())
+            format!(
+                "{} message of {} bytes, expected {}",
+                m.topic,
+                m.record.len(),
+                std::mem::size_of::<ControllerCycle>()
+            )
         })?;
         if c.seq != expect {
             return Err(format!(

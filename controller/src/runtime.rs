@@ -801,11 +801,22 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             }
         }
         if self.rec.is_some() {
-            flags |= if received.is_some() { rec::CYCLE_RECEIVED } else { 0 }
-                | if v.fresh { rec::CYCLE_FRESH } else { 0 }
+            flags |= if received.is_some() {
+                rec::CYCLE_RECEIVED
+            } else {
+                0
+            } | if v.fresh { rec::CYCLE_FRESH } else { 0 }
                 | if ran { rec::CYCLE_LAW_RAN } else { 0 }
                 | if v.rearmed { rec::CYCLE_REARMED } else { 0 };
-            self.record_cycle(t_read_ns, received.as_ref(), last.as_ref(), &cmd, reason, flags, ran);
+            self.record_cycle(
+                t_read_ns,
+                received.as_ref(),
+                last.as_ref(),
+                &cmd,
+                reason,
+                flags,
+                ran,
+            );
         }
         cmd
     }
@@ -1085,7 +1096,15 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         let c = self.publish(c, now);
         if self.rec.is_some() {
             let last = self.safety.last_state().copied();
-            self.record_cycle(now, None, last.as_ref(), &c, HOLD_SHUTDOWN, rec::CYCLE_SHUTDOWN, false);
+            self.record_cycle(
+                now,
+                None,
+                last.as_ref(),
+                &c,
+                HOLD_SHUTDOWN,
+                rec::CYCLE_SHUTDOWN,
+                false,
+            );
         }
         self.publish_status(now, HOLD_SHUTDOWN);
         c

@@ -122,9 +122,9 @@ use omm_shared::abi::{
 use omm_shared::alloc_count::{self, AllocStats, LoopCounter};
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Sender};
 use omm_shared::latency::LatencyHistogram;
-use omm_shared::rt;
 use omm_shared::record::ring::RingWriter;
 use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
+use omm_shared::rt;
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
 use std::fmt;
 use std::path::Path;

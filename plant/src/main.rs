@@ -18,8 +18,8 @@
 use clap::Parser;
 use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
 use omm_plant::recorder;
-use omm_shared::record::file::RunInfo;
 use omm_shared::alloc_count::CountingAlloc;
+use omm_shared::record::file::RunInfo;
 use omm_shared::rt;
 use omm_shared::scenario::Scenario;
 use std::path::PathBuf;
@@ -234,7 +234,10 @@ fn run_info(args: &Args, cfg: &BridgeConfig, scenario: &Scenario) -> RunInfo {
         ("period_ns", cfg.period_ns.to_string()),
         ("deadline_ns", cfg.deadline_ns.to_string()),
         ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
-        ("duration_ns", cfg.duration_ns.map_or("0".into(), |d| d.to_string())),
+        (
+            "duration_ns",
+            cfg.duration_ns.map_or("0".into(), |d| d.to_string()),
+        ),
         ("args", format!("{args:?}")),
         ("scenario_toml", scen_toml.clone()),
     ] {
@@ -242,6 +245,10 @@ fn run_info(args: &Args, cfg: &BridgeConfig, scenario: &Scenario) -> RunInfo {
     }
     RunInfo {
         metadata: m,
-        attachments: vec![("scenario.toml".into(), "application/toml".into(), scen_toml.into_bytes())],
+        attachments: vec![(
+            "scenario.toml".into(),
+            "application/toml".into(),
+            scen_toml.into_bytes(),
+        )],
     }
 }

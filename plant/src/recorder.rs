@@ -63,7 +63,12 @@ pub fn summarize(path: &Path) -> Result<PlantSummary, String> {
             return Ok(());
         }
         let c = PlantCycle::from_bytes(m.record).ok_or_else(|| {
-            format!("{} message of {} bytes, expected {}", m.topic, m.record.len(), std::mem::size_of::<PlantCycle>())
+            format!(
+                "{} message of {} bytes, expected {}",
+                m.topic,
+                m.record.len(),
+                std::mem::size_of::<PlantCycle>()
+            )
         })?;
         s.periods += 1;
         s.sim_time_s = c.state.sim_time_ns as f64 * 1e-9;
@@ -107,7 +112,10 @@ pub struct RecoveredDir {
 pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
     let mcap = dir.join(MCAP);
     if !mcap.exists() {
-        return Err(format!("{}: no record (the plant stopped before its recorder started)", mcap.display()));
+        return Err(format!(
+            "{}: no record (the plant stopped before its recorder started)",
+            mcap.display()
+        ));
     }
     let ring = RingReader::<PlantCycle>::open(&dir.join(RING)).map_err(|e| e.to_string())?;
     let rep = omm_shared::record::file::recover(&mcap, vec![Box::new(ring)])?;
@@ -128,8 +136,11 @@ pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
             "commands_applied": summary.commands_applied,
             "sim_time_s": summary.sim_time_s,
         });
-        std::fs::write(&spath, serde_json::to_string_pretty(&v).unwrap_or_default() + "\n")
-            .map_err(|e| format!("{}: {e}", spath.display()))?;
+        std::fs::write(
+            &spath,
+            serde_json::to_string_pretty(&v).unwrap_or_default() + "\n",
+        )
+        .map_err(|e| format!("{}: {e}", spath.display()))?;
     }
     Ok(RecoveredDir {
         mcap: rep,

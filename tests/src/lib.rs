@@ -366,3 +366,53 @@ pub fn c_bridge_examples() -> (PathBuf, PathBuf) {
     }
     (dir.join("omm-c-bridge"), dir.join("omm-cpp-bridge"))
 }
+
+/// `target/` of this build (the parent of `target/<profile>/`).
+fn target_dir() -> PathBuf {
+    bin_path("omm-controller")
+        .parent()
+        .and_then(Path::parent)
+        .expect("target dir")
+        .to_path_buf()
+}
+
+/// The tests' venv python, with `iceoryx2==0.9.3` (the Python bridge) and
+/// `tests/requirements.txt` (the MCAP readers), made once per test binary
+/// by `.ci/python-venv.sh` (`target/python-venv`). Call it before any timed
+/// process starts: creating the venv may take a while. It panics with the
+/// script's message when the venv cannot be made (the tests never skip).
+/// `OMM_PYTHON=/path/to/python` uses that interpreter instead.
+pub fn python() -> PathBuf {
+    static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let r = PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("OMM_PYTHON") {
+            return Ok(PathBuf::from(p));
+        }
+        let script = repo_root().join(".ci").join("python-venv.sh");
+        let venv = target_dir().join("python-venv");
+        let out = Command::new("bash")
+            .arg(&script)
+            .arg(&venv)
+            .output()
+            .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
+        if !out.status.success() {
+            return Err(format!(
+                "{} {} failed ({}):\n{}{}",
+                script.display(),
+                venv.display(),
+                out.status,
+                String::from_utf8_lossy(&out.stdout),
+                String::from_utf8_lossy(&out.stderr)
+            ));
+        }
+        Ok(venv.join("bin").join("python"))
+    });
+    match r {
+        Ok(p) => p.clone(),
+        Err(e) => panic!(
+            "this test needs the tests' Python venv (iceoryx2==0.9.3, tests/requirements.txt; \
+             python3 + python3-venv + PyPI; .ci/run creates it with .ci/python-venv.sh). \
+             It does not skip.\n{e}"
+        ),
+    }
+}

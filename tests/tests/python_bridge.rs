@@ -17,57 +17,11 @@ use omm_shared::abi::{MODE_HOLD, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
 use omm_shared::ipc;
 use omm_shared::kinematics::{platform_rates, wheel_jacobian};
 use omm_shared::params::RobotParams;
-use omm_tests::{bin_path, read_json, repo_root, temp_dir, Isolation, Monitor, Spawned, SOON};
+use omm_tests::{python, read_json, repo_root, temp_dir, Isolation, Monitor, Spawned, SOON};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::process::Command as Process;
-use std::sync::OnceLock;
 use std::time::{Duration, Instant};
-
-/// `target/` of this build (the parent of `target/<profile>/`).
-fn target_dir() -> PathBuf {
-    bin_path("omm-controller")
-        .parent()
-        .and_then(Path::parent)
-        .expect("target dir")
-        .to_path_buf()
-}
-
-/// The venv's python with `iceoryx2==0.9.3` (made once per test binary).
-fn python() -> PathBuf {
-    static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    let r = PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("OMM_PYTHON") {
-            return Ok(PathBuf::from(p));
-        }
-        let script = repo_root().join(".ci").join("python-venv.sh");
-        let venv = target_dir().join("python-venv");
-        let out = Process::new("bash")
-            .arg(&script)
-            .arg(&venv)
-            .output()
-            .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
-        if !out.status.success() {
-            return Err(format!(
-                "{} {} failed ({}):\n{}{}",
-                script.display(),
-                venv.display(),
-                out.status,
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ));
-        }
-        Ok(venv.join("bin").join("python"))
-    });
-    match r {
-        Ok(p) => p.clone(),
-        Err(e) => panic!(
-            "the Python bridge test needs a venv with iceoryx2==0.9.3 \
-             (python3 + python3-venv + PyPI; .ci/run creates it with .ci/python-venv.sh). \
-             This test does not skip.\n{e}"
-        ),
-    }
-}
 
 fn bridge_script() -> PathBuf {
     repo_root()

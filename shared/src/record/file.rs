@@ -80,7 +80,9 @@ pub struct RecordWriter {
 
 impl std::fmt::Debug for RecordWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RecordWriter").field("path", &self.path).finish()
+        f.debug_struct("RecordWriter")
+            .field("path", &self.path)
+            .finish()
     }
 }
 
@@ -166,7 +168,11 @@ impl RecordWriter {
     /// Writes the summary and footer, syncs the file.
     pub fn finish(mut self) -> Result<u64, String> {
         self.w.finish().map_err(|e| mcap_err(&self.path, e))?;
-        let f = self.w.into_inner().into_inner().map_err(|e| mcap_err(&self.path, e.error()))?;
+        let f = self
+            .w
+            .into_inner()
+            .into_inner()
+            .map_err(|e| mcap_err(&self.path, e.error()))?;
         f.sync_all().map_err(|e| mcap_err(&self.path, e))?;
         Ok(self.messages)
     }
@@ -509,9 +515,15 @@ impl Recorder {
                     let stopping = stop2.load(Ordering::Acquire);
                     for (i, r) in rings.iter().enumerate() {
                         if error.is_none() {
-                            if let Err(e) =
-                                drain(r.as_ref(), i, &mut w, &mut stats[i], &mut buf, &mut *on_record, stopping)
-                            {
+                            if let Err(e) = drain(
+                                r.as_ref(),
+                                i,
+                                &mut w,
+                                &mut stats[i],
+                                &mut buf,
+                                &mut *on_record,
+                                stopping,
+                            ) {
                                 error = Some(e);
                             }
                         }
@@ -613,7 +625,13 @@ pub fn recover(mcap_path: &Path, rings: Vec<Box<dyn RingSource>>) -> Result<Reco
             ));
         }
     }
-    specs.sort_by_key(|s| probe.channels.keys().position(|t| t == &s.topic).unwrap_or(usize::MAX));
+    specs.sort_by_key(|s| {
+        probe
+            .channels
+            .keys()
+            .position(|t| t == &s.topic)
+            .unwrap_or(usize::MAX)
+    });
     let mut w = RecordWriter::create(&tmp, &specs, &probe.run)?;
     let mut copied = 0u64;
     let mut copy_err = None;
@@ -643,7 +661,15 @@ pub fn recover(mcap_path: &Path, rings: Vec<Box<dyn RingSource>>) -> Result<Reco
             ..DrainStats::default()
         };
         let before = st.last_seq;
-        drain(r.as_ref(), ch, &mut w, &mut st, &mut buf, &mut |_, _| {}, true)?;
+        drain(
+            r.as_ref(),
+            ch,
+            &mut w,
+            &mut st,
+            &mut buf,
+            &mut |_, _| {},
+            true,
+        )?;
         if st.written == 0 {
             st.last_seq = before;
         }

@@ -44,7 +44,10 @@ pub unsafe trait PlainRecord: Copy + Send + 'static {
     fn as_bytes(&self) -> &[u8] {
         // SAFETY: plain data without padding (trait contract).
         unsafe {
-            std::slice::from_raw_parts((self as *const Self).cast::<u8>(), std::mem::size_of::<Self>())
+            std::slice::from_raw_parts(
+                (self as *const Self).cast::<u8>(),
+                std::mem::size_of::<Self>(),
+            )
         }
     }
 

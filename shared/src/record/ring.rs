@@ -138,7 +138,8 @@ impl<T: PlainRecord> RingWriter<T> {
         // uses it yet. Zeroing every byte allocates the page-cache pages now.
         unsafe { std::ptr::write_bytes(raw.as_mut_ptr(), 0, bytes as usize) };
         // SAFETY: mlock on our own mapping.
-        let locked = unsafe { libc::mlock(raw.as_mut_ptr() as *const libc::c_void, bytes as usize) } == 0;
+        let locked =
+            unsafe { libc::mlock(raw.as_mut_ptr() as *const libc::c_void, bytes as usize) } == 0;
         let mut hdr = [0u8; 128];
         hdr[..8].copy_from_slice(&RING_MAGIC);
         hdr[8..12].copy_from_slice(&1u32.to_le_bytes());
@@ -272,7 +273,10 @@ impl<T: PlainRecord> RingReader<T> {
             .write(true)
             .open(path)
             .map_err(|e| RingError(format!("{p}: {e}")))?;
-        let flen = f.metadata().map_err(|e| RingError(format!("{p}: {e}")))?.len();
+        let flen = f
+            .metadata()
+            .map_err(|e| RingError(format!("{p}: {e}")))?
+            .len();
         if flen < RING_HEADER_BYTES as u64 {
             return Err(RingError(format!(
                 "{p}: not an omm ring file ({flen} bytes, shorter than its {RING_HEADER_BYTES}-byte header)"
@@ -288,7 +292,9 @@ impl<T: PlainRecord> RingReader<T> {
         let u32_at = |o: usize| u32::from_le_bytes(hdr[o..o + 4].try_into().unwrap());
         let version = u32_at(8);
         if version != 1 {
-            return Err(RingError(format!("{p}: ring version {version}, this omm reads version 1")));
+            return Err(RingError(format!(
+                "{p}: ring version {version}, this omm reads version 1"
+            )));
         }
         let payload = u32_at(12) as usize;
         let ss = u32_at(16) as usize;
@@ -369,7 +375,11 @@ impl<T: PlainRecord> RingReader<T> {
         // SAFETY: the slot holds payload_size + 4 readable bytes; `buf` is
         // a plain record of payload_size bytes (every bit pattern valid).
         unsafe {
-            std::ptr::copy_nonoverlapping(slot, (&mut buf as *mut T).cast::<u8>(), self.map.payload_size);
+            std::ptr::copy_nonoverlapping(
+                slot,
+                (&mut buf as *mut T).cast::<u8>(),
+                self.map.payload_size,
+            );
             std::ptr::copy_nonoverlapping(slot.add(self.map.payload_size), crc.as_mut_ptr(), 4);
         }
         fence(Ordering::Acquire);
