@@ -938,6 +938,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
 
     benchkit::simspeed::report(&plan.dir, args.duration).map_err(CliError::msg)?;
+    // The flight recorder: cycle cost with / without (interleaved windows),
+    // MB per hour, replay speed (docs/recording.md).
+    let record_cost = benchkit::recordcost::report(&plan.dir, 20, 2_000).map_err(CliError::msg)?;
 
     let failures = session.failures.clone();
     let report = build_report(
@@ -949,6 +952,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         dma_note,
     );
     write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
+    append_record_section(&plan.dir.join("RESULTS.md"), &record_cost)?;
     if failures.is_empty() {
         Ok(ExitCode::SUCCESS)
     } else {
@@ -959,6 +963,14 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         );
         Ok(ExitCode::from(1))
     }
+}
+
+/// Appends the flight recorder's section to `RESULTS.md`.
+fn append_record_section(results: &Path, c: &benchkit::recordcost::RecordCost) -> Result<(), CliError> {
+    let mut text = std::fs::read_to_string(results).map_err(|e| io_error(results, &e))?;
+    text.push_str("\n## Flight recorder (in process, same run)\n\n");
+    text.push_str(&benchkit::recordcost::table(c));
+    std::fs::write(results, text).map_err(|e| io_error(results, &e))
 }
 
 /// Row labels, in table order.

@@ -6,5 +6,6 @@
 pub mod compute;
 pub mod hist;
 pub mod machine;
+pub mod recordcost;
 pub mod report;
 pub mod simspeed;
