@@ -966,7 +966,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
 }
 
 /// Appends the flight recorder's section to `RESULTS.md`.
-fn append_record_section(results: &Path, c: &benchkit::recordcost::RecordCost) -> Result<(), CliError> {
+fn append_record_section(
+    results: &Path,
+    c: &benchkit::recordcost::RecordCost,
+) -> Result<(), CliError> {
     let mut text = std::fs::read_to_string(results).map_err(|e| io_error(results, &e))?;
     text.push_str("\n## Flight recorder (in process, same run)\n\n");
     text.push_str(&benchkit::recordcost::table(c));

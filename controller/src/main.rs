@@ -11,8 +11,10 @@
 //! publisher) and `omm/<robot>/status`. At exit (duration elapsed or
 //! SIGINT/SIGTERM: final Hold, exit 0) writes `<out>/controller/`:
 //! `wake.hgrm`, `period.hgrm`, `compute.hgrm`, `state_age.hgrm`,
-//! `latency.hlog`, `trajectory.csv`, `summary.json`, and prints the latency
-//! percentile table.
+//! `latency.hlog`, `summary.json`, and prints the latency percentile table.
+//! While it runs, the flight recorder (`docs/recording.md`) fills
+//! `record.ring` and `trajectory.ring` and its writer thread appends them
+//! to `record.mcap` and `trajectory.csv`.
 //!
 //! Exit codes: 0 ok; 1 I/O or runtime error; 2 invalid configuration;
 //! 3 another controller owns the robot; 4 incompatible IPC service.

@@ -48,8 +48,13 @@ struct Loop {
 impl Loop {
     fn new(s: &Scenario) -> Result<Self, String> {
         let law = ArmLaw::new(
-            LawConfig::new(ControllerKind::Ahc, &s.controller, &s.trajectory, s.period_s)
-                .map_err(|e| e.to_string())?,
+            LawConfig::new(
+                ControllerKind::Ahc,
+                &s.controller,
+                &s.trajectory,
+                s.period_s,
+            )
+            .map_err(|e| e.to_string())?,
         )
         .map_err(|e| e.to_string())?;
         let ctl = Controller::new(
@@ -147,8 +152,14 @@ pub fn measure(dir: &Path, windows: usize, n: usize) -> Result<RecordCost, Strin
         ("mode", "lockstep".to_string()),
         ("log_every", "10".to_string()),
         ("settle_s", s.settle_s.to_string()),
-        ("config_toml", toml::to_string(&cfg).map_err(|e| e.to_string())?),
-        ("scenario_toml", toml::to_string(&s).map_err(|e| e.to_string())?),
+        (
+            "config_toml",
+            toml::to_string(&cfg).map_err(|e| e.to_string())?,
+        ),
+        (
+            "scenario_toml",
+            toml::to_string(&s).map_err(|e| e.to_string())?,
+        ),
     ] {
         meta.insert(k.to_string(), v);
     }
@@ -201,7 +212,10 @@ pub fn table(c: &RecordCost) -> String {
         "| controller cycle (AHC, in process) | p50 [ns] | p99 [ns] | p99.9 [ns] |\n|---|---|---|---|"
     )
     .unwrap();
-    for (label, v) in [("without recorder", c.without_ns), ("with recorder", c.with_ns)] {
+    for (label, v) in [
+        ("without recorder", c.without_ns),
+        ("with recorder", c.with_ns),
+    ] {
         writeln!(s, "| {label} | {} | {} | {} |", v[0], v[1], v[2]).unwrap();
     }
     let ratio = |i: usize| c.with_ns[i] as f64 / c.without_ns[i].max(1) as f64;

@@ -411,3 +411,63 @@ impl<T: PlainRecord> RingReader<T> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::PlantCycle;
+
+    fn rec(v: u64) -> PlantCycle {
+        let mut r = PlantCycle::zeroed();
+        r.stamp_ns = v;
+        r
+    }
+
+    #[test]
+    fn records_read_back_torn_ones_are_detected_and_wrapping_loses_the_oldest() {
+        let dir = std::env::temp_dir().join(format!("omm-ring-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("t.ring");
+        let mut w = RingWriter::<PlantCycle>::create(&path, 4).unwrap();
+        for v in 1..=3 {
+            assert_eq!(w.push(&rec(v * 10)), v);
+        }
+        let r = RingReader::<PlantCycle>::open(&path).unwrap();
+        assert_eq!(r.head(), 3);
+        assert_eq!(
+            r.read(2),
+            Slot::Ok({
+                let mut x = rec(20);
+                x.seq = 2;
+                x
+            })
+        );
+        assert_eq!(r.read(4), Slot::NotYet);
+        // A byte flipped inside record 2 (as if the writer died mid-copy).
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&path)
+            .unwrap();
+        let m = MmapRaw::map_raw(&f).unwrap();
+        let off = RING_HEADER_BYTES + slot_size(std::mem::size_of::<PlantCycle>()) + 40;
+        // SAFETY: inside the file.
+        unsafe { *m.as_mut_ptr().add(off) ^= 0xff };
+        assert_eq!(r.read(2), Slot::Torn);
+        assert!(matches!(r.read(3), Slot::Ok(_)));
+        // Wrap: 4 slots, 7 records: 1..=3 are gone.
+        for v in 4..=7 {
+            w.push(&rec(v));
+        }
+        assert_eq!(r.oldest(), 4);
+        assert_eq!(r.read(3), Slot::Overwritten);
+        assert!(matches!(r.read(7), Slot::Ok(x) if x.stamp_ns == 7));
+        // Another record type is refused with the file named.
+        let e = RingReader::<crate::record::ControllerCycle>::open(&path).unwrap_err();
+        assert!(
+            e.0.contains("t.ring") && e.0.contains("omm::PlantCycle.v1"),
+            "{e}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
