@@ -177,7 +177,7 @@ fn a_lockstep_record_replays_exactly_exports_the_csv_and_reads_back_in_python() 
     let rows = omm_shared::trajlog::read_csv(&csv).unwrap();
     assert_eq!(
         rows.len() as u64,
-        (u(&s, "states_received") + 9) / 10,
+        u(&s, "states_received").div_ceil(10),
         "every 10th state"
     );
 

@@ -142,10 +142,13 @@ pub fn measure(dir: &Path, windows: usize, n: usize) -> Result<RecordCost, Strin
     let mut a = Loop::new(&s)?;
     let mut b = Loop::new(&s)?;
     let rec = CycleRecorder::create(&rdir, 16_384, 16).map_err(|e| e.to_string())?;
-    let mut cfg = omm_controller::config::ControllerConfig::default();
-    cfg.mode = omm_controller::config::Mode::Lockstep;
-    cfg.lockstep_timeout_ms = 1000;
-    cfg.rearm_good_states = 10;
+    // The configuration replay rebuilds the loop above from.
+    let cfg = omm_controller::config::ControllerConfig {
+        mode: omm_controller::config::Mode::Lockstep,
+        lockstep_timeout_ms: 1000,
+        rearm_good_states: 10,
+        ..Default::default()
+    };
     let mut meta = std::collections::BTreeMap::new();
     for (k, v) in [
         ("program", "omm-controller".to_string()),

@@ -457,6 +457,9 @@ pub struct RecorderReport {
     pub error: Option<String>,
 }
 
+/// What the writer thread calls with each record written: (channel index, bytes).
+pub type OnRecord = Box<dyn FnMut(usize, &[u8]) + Send>;
+
 /// Drains the rings into the MCAP file every `poll` and finishes a chunk
 /// every `flush_every`, on its own (non-real-time) thread.
 pub struct Recorder {
@@ -497,7 +500,7 @@ impl Recorder {
         rings: Vec<Box<dyn RingSource>>,
         info: &RunInfo,
         timing: RecorderTiming,
-        mut on_record: Box<dyn FnMut(usize, &[u8]) + Send>,
+        mut on_record: OnRecord,
     ) -> Result<Self, String> {
         let specs: Vec<ChannelSpec> = rings.iter().map(|r| r.spec()).collect();
         let mut w = RecordWriter::create(mcap_path, &specs, info)?;
