@@ -953,6 +953,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
     write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
     append_record_section(&plan.dir.join("RESULTS.md"), &record_cost)?;
+    if let Some(repo) = repo_results.as_deref() {
+        append_record_section(repo, &record_cost)?;
+    }
     if failures.is_empty() {
         Ok(ExitCode::SUCCESS)
     } else {

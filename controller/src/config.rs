@@ -597,6 +597,20 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_record_ring_lengths_are_checked_with_their_range() {
+        let e =
+            ControllerConfig::from_toml_str("[record]\nring_cycles = 100\n", "c.toml").unwrap_err();
+        assert_eq!(e.field, "record.ring_cycles");
+        assert!(e.to_string().contains("2048..=4194304"), "{e}");
+        let e = ControllerConfig::from_toml_str("[record]\nring_trajectories = 1\n", "c.toml")
+            .unwrap_err();
+        assert_eq!(e.field, "record.ring_trajectories");
+        let c = ControllerConfig::from_toml_str("[record]\nenabled = false\n", "c.toml").unwrap();
+        assert!(!c.record.enabled);
+        assert_eq!(c.record.ring_cycles, 16_384);
+    }
+
+    #[test]
     fn empty_file_is_the_defaults() {
         let c = ControllerConfig::from_toml_str("", "x.toml").unwrap();
         assert_eq!(c, ControllerConfig::default());

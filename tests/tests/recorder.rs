@@ -507,3 +507,74 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
         "a corrupt chunk is reported: {t}"
     );
 }
+
+#[test]
+fn a_run_that_followed_trajectories_records_each_message_and_replays_exactly() {
+    let iso = Isolation::new("rec-traj");
+    let out = temp_dir("rec-traj");
+    let mut p = plant(&iso, "lockstep", &out, "120", "1");
+    let mut c = controller(
+        &iso,
+        "lockstep",
+        &out,
+        &["--duration", "120", "--reference", "trajectory"],
+        "1",
+    );
+    let send = |file: &Path| {
+        let mut s = iso.command("omm");
+        s.args(["trajectory", "send"])
+            .arg(file)
+            .args(["--robot", &iso.robot, "--start-in", "1"]);
+        s.output().expect("omm trajectory send")
+    };
+    let good = omm_tests::repo_root().join("examples/trajectory/point_to_point.csv");
+    let o = send(&good);
+    assert!(o.status.success(), "{}", text(&o));
+    // Outside the envelope (x = 500 m > 100 m): refused by the controller.
+    let bad = out.join("bad.csv");
+    std::fs::write(
+        &bad,
+        "t,x,y,theta_b,theta1,theta2,theta3\n0.5,500,2,0.5,1,1,1\n1.0,500,2,0.5,1,1,1\n",
+    )
+    .unwrap();
+    let _ = send(&bad);
+    assert!(c.wait(Duration::from_secs(300)).success(), "{}", c.output());
+    p.signal(libc::SIGTERM);
+    let _ = p.wait(SOON);
+    let dir = out.join("controller");
+    let s = read_json(&dir.join("summary.json"));
+    let mcap = dir.join("record.mcap");
+    let (d, _) = summarize(&mcap, None, None).unwrap();
+    assert_eq!(
+        d.trajectories_accepted,
+        s["reference"]["accepted"].as_u64().unwrap()
+    );
+    assert_eq!(d.trajectories_accepted, 1, "{s}");
+    assert_eq!(d.trajectories_refused, 1, "{s}");
+    let o = omm(&["replay", mcap.to_str().unwrap()]);
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("2 trajectory message(s)"), "{t}");
+    assert_replays_identical(&mcap);
+    // A different gain diverges once the trajectory moves the arm.
+    let scen = out.join("s.toml");
+    let o = omm(&[
+        "record",
+        "export",
+        mcap.to_str().unwrap(),
+        "--scenario",
+        scen.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let st = std::fs::read_to_string(&scen)
+        .unwrap()
+        .replace("\nkd2 = 8.0\n", "\nkd2 = 8.5\n");
+    std::fs::write(&scen, st).unwrap();
+    let o = omm(&[
+        "replay",
+        mcap.to_str().unwrap(),
+        "--scenario",
+        scen.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", text(&o));
+}
