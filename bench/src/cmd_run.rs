@@ -16,6 +16,7 @@
 use crate::cli::CliError;
 use omm_bench::procs::{self, describe, Proc};
 use omm_plant::PLANT_READY_MARK;
+use omm_shared::abi::ControllerStatus;
 use omm_shared::rt;
 use omm_shared::scenario::{ControllerKind, Scenario};
 use serde_json::{json, Map, Value};
@@ -48,6 +49,82 @@ pub struct Args {
     /// Robot name in the service names `omm/<robot>/…`.
     #[arg(long, default_value = omm_shared::abi::DEFAULT_ROBOT)]
     robot: String,
+    /// iceoryx2 domain (file prefix) of both processes [default: OMM_IOX_PREFIX, else iceoryx2's].
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
+}
+
+/// The live line of `omm run` on a terminal: elapsed / total, Run/Hold,
+/// overruns, faults and the arm's tracking errors, from the controller's
+/// `omm/<robot>/status` (its telemetry thread: watching it costs the loop nothing).
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    status: Option<(
+        omm_shared::ipc::Receiver<ControllerStatus>,
+        omm_shared::ipc::Channel<ControllerStatus>,
+        omm_shared::ipc::Node<omm_shared::ipc::Ipc>,
+    )>,
+    last: Option<ControllerStatus>,
+    total_s: f64,
+}
+
+impl Progress {
+    fn new(robot: &str, total_s: f64) -> Self {
+        let bar = omm_bench::progress::line((total_s * 10.0).round() as u64, "{bar:24} {msg}");
+        let status = bar.as_ref().and_then(|_| {
+            use omm_shared::ipc;
+            let cfg = ipc::config().ok()?;
+            let node = ipc::create_node("omm-run-progress", &cfg).ok()?;
+            let ch = ipc::Channel::<ControllerStatus>::open(
+                &node,
+                &omm_shared::abi::status_service(robot),
+                omm_shared::abi::qos::MAX_PUBLISHERS,
+            )
+            .ok()?;
+            let rx = ch.receiver().ok()?;
+            Some((rx, ch, node))
+        });
+        Self {
+            bar,
+            status,
+            last: None,
+            total_s,
+        }
+    }
+
+    fn update(&mut self, wall_s: f64) {
+        let Some(bar) = &self.bar else { return };
+        if let Some((rx, _, _)) = &self.status {
+            if let Some(s) = rx.newest() {
+                self.last = Some(s);
+            }
+        }
+        // Lockstep runs on simulated time: the status's sim time is the progress.
+        let t = self.last.map_or(wall_s, |s| s.sim_time_ns as f64 * 1e-9).min(self.total_s);
+        bar.set_position((t * 10.0).round() as u64);
+        let msg = match self.last {
+            None => format!("{t:.1}/{:.0} s  waiting for the controller's status", self.total_s),
+            Some(s) => format!(
+                "{t:.1}/{:.0} s  {}  overruns {}  faults {}  error θ1 {:+.4} θ2 {:+.4} θ3 {:+.4} rad",
+                self.total_s,
+                if s.mode == omm_shared::abi::MODE_RUN {
+                    "RUN".to_string()
+                } else {
+                    format!("HOLD({})", omm_shared::abi::hold_reason_text(s.hold_reason))
+                },
+                s.overruns,
+                s.faults,
+                s.error[3],
+                s.error[4],
+                s.error[5]
+            ),
+        };
+        bar.set_message(msg);
+    }
+
+    fn finish(&mut self) {
+        omm_bench::progress::finish(self.bar.take());
+    }
 }
 
 /// How long the plant gets to open its services.
@@ -312,6 +389,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         ));
     }
     omm_shared::abi::validate_robot_name(&args.robot).map_err(|m| CliError::arg("--robot", m))?;
+    if let Some(d) = &args.domain {
+        omm_shared::ipc::set_domain(d).map_err(|m| CliError::arg("--domain", m))?;
+    }
     let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
     let plant_exe = sibling_binary("omm-plant")?;
     let ctl_exe = sibling_binary("omm-controller")?;
@@ -340,6 +420,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         .iter()
         .map(|s| s.to_string())
         .collect();
+        if let Some(dom) = &args.domain {
+            v.extend(["--domain".to_string(), dom.clone()]);
+        }
         v.extend_from_slice(extra);
         v
     };
@@ -379,10 +462,12 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let deadline = Duration::from_secs_f64(d + 60.0);
     let mut interrupted = false;
     let mut failure: Option<String> = None;
+    let mut progress = Progress::new(&args.robot, d);
     loop {
         if ctl.poll().is_some() {
             break;
         }
+        progress.update(started.elapsed().as_secs_f64());
         if rt::stop_requested() {
             interrupted = true;
             eprintln!("omm run: interrupted; stopping the controller and the plant");
@@ -405,6 +490,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         }
         std::thread::sleep(Duration::from_millis(10));
     }
+    progress.finish();
     let ctl_status = ctl.stop();
     let wall_s = started.elapsed().as_secs_f64();
     let plant_status = plant.stop();
@@ -506,6 +592,7 @@ mod tests {
             duration: 3.0,
             out: "x".into(),
             robot: "robot0".into(),
+            domain: None,
         };
         let s = merge(&ctl, &plant, &args, "paper", 1.9, false);
         assert_eq!(s["cycles"], 100);

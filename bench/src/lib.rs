@@ -4,6 +4,7 @@
 
 pub mod plot;
 pub mod procs;
+pub mod progress;
 pub mod report;
 pub mod simrun;
 pub mod sweep;

@@ -14,9 +14,11 @@ use cli::CliError;
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
 mod cmd_model;
+mod cmd_monitor;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;
+mod cmd_tunnel;
 
 /// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
 #[derive(Debug, Parser)]
@@ -40,6 +42,10 @@ enum Command {
     Bench(cmd_bench::Args),
     /// Command a running omm-controller --reference trajectory: send a waypoint file (CSV or TOML).
     Trajectory(cmd_trajectory::Args),
+    /// Watch a running robot live: TUI, or --json lines, or --once (omm/<robot>/status).
+    Monitor(cmd_monitor::Args),
+    /// Relay telemetry between iceoryx2 domains/hosts over Zenoh (runs omm-tunnel; see docs/monitor.md).
+    Tunnel(cmd_tunnel::Args),
 }
 
 fn main() -> Result<ExitCode, CliError> {
@@ -54,5 +60,7 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Sim(args) => cmd_sim::run(args),
         Command::Bench(args) => cmd_bench::run(args),
         Command::Trajectory(args) => cmd_trajectory::run(args),
+        Command::Monitor(args) => cmd_monitor::run(args),
+        Command::Tunnel(args) => cmd_tunnel::run(args),
     }
 }

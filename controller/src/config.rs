@@ -291,8 +291,9 @@ pub struct ControllerConfig {
     pub rearm_good_states: u32,
     /// `Command.valid_until_ns = stamp_ns + this × period` (default 3); 1..=10_000.
     pub command_validity_periods: u32,
-    /// Publish `ControllerStatus` every N cycles (default 100 = 10 Hz at 1 kHz); 1..=1_000_000.
-    pub status_every: u32,
+    /// Rate at which the telemetry thread publishes `ControllerStatus` from
+    /// the loop's newest snapshot [Hz] (default 10); 0.1..=1000.
+    pub status_rate_hz: f64,
     /// Cycles before the allocation counter is armed (connection set-up
     /// allocates on the first sends; default 1000); 0..=1_000_000_000.
     pub alloc_warmup_cycles: u64,
@@ -325,7 +326,7 @@ impl Default for ControllerConfig {
             lockstep_timeout_ms: 1000,
             rearm_good_states: 10,
             command_validity_periods: 3,
-            status_every: 100,
+            status_rate_hz: 10.0,
             alloc_warmup_cycles: 1000,
             limits: Limits::default(),
             trajectory: TrajectoryConfig::default(),
@@ -483,7 +484,13 @@ impl ControllerConfig {
             10_000,
             "periods",
         )?;
-        int_range("status_every", self.status_every, 1, 1_000_000, "cycles")?;
+        if !self.status_rate_hz.is_finite() {
+            return Err(field_err(
+                "status_rate_hz",
+                format!("= {} must be finite [Hz]", self.status_rate_hz),
+            ));
+        }
+        int_range("status_rate_hz", self.status_rate_hz, 0.1, 1000.0, "Hz")?;
         int_range(
             "alloc_warmup_cycles",
             self.alloc_warmup_cycles,

@@ -10,6 +10,7 @@
 //! * [`safety`]: the Run/Hold state machine of `docs/safety.md`.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
+//! * [`telemetry`]: the status snapshot slot and the thread that publishes it.
 //! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
 //! * [`alloc_count`]: the counting global allocator of the binary
 //!   (re-exported from `omm_shared`, which the plant shares).
@@ -22,6 +23,7 @@ pub mod riccati;
 pub mod runtime;
 pub mod safety;
 pub mod tde;
+pub mod telemetry;
 pub mod trajectory;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

@@ -5,6 +5,7 @@
 //!                [--controller ahc|ctc|tde] [--mode realtime|paced|lockstep]
 //!                [--reference scenario|trajectory]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
+//!                [--domain NAME]
 //! ```
 //!
 //! Reads `omm/<robot>/state` and `omm/<robot>/trajectory`, publishes `omm/<robot>/command` (as its single
@@ -27,14 +28,16 @@ use omm_controller::runtime::{
 };
 use omm_controller::safety::SafetyConfig;
 use omm_controller::{ArmLaw, LawConfig};
-use omm_shared::abi::{command_service, qos, state_service, status_service, trajectory_service};
-use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
+use omm_shared::abi::{command_service, qos, state_service, trajectory_service};
+use omm_shared::abi::{Command, PlantState, Trajectory};
 use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::rt::{self, RtRequest};
 use omm_shared::scenario::{ControllerKind, Scenario};
+use omm_controller::telemetry::{self, PublisherStats, StatusSlot};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::Arc;
 
 /// Counts the loop thread's allocations once armed (see `alloc_count`).
 #[global_allocator]
@@ -42,6 +45,8 @@ static ALLOC: CountingAlloc = CountingAlloc;
 
 /// Name of the loop thread (`ps -L`, `top -H`).
 const LOOP_THREAD: &str = "omm-control";
+/// Name of the thread publishing `omm/<robot>/status`.
+const TELEMETRY_THREAD: &str = "omm-telemetry";
 
 #[derive(Debug, Parser)]
 #[command(
@@ -85,6 +90,10 @@ struct Cli {
     /// SCHED_FIFO priority 1..=99, 0 = SCHED_OTHER [default: 80].
     #[arg(long, value_name = "P")]
     priority: Option<i32>,
+    /// iceoryx2 domain (its file prefix): processes meet only within one
+    /// domain [default: OMM_IOX_PREFIX, else iceoryx2's].
+    #[arg(long, value_name = "NAME")]
+    domain: Option<String>,
 }
 
 /// Why the process fails, with its exit code.
@@ -217,6 +226,9 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: &Cli) -> Result<(), Fail> {
+    if let Some(d) = &cli.domain {
+        omm_shared::ipc::set_domain(d).map_err(|e| cli_error("domain", "--domain", e))?;
+    }
     let cfg = configuration(cli)?;
     let scenario = Scenario::load(&cfg.scenario).map_err(|e| Fail::Config(e.to_string()))?;
     let period_s = cfg.period_ns as f64 * 1e-9;
@@ -243,39 +255,75 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     let counting = alloc_count::counting_active();
     ipc::init_logging();
 
-    // The loop thread owns every iceoryx2 object (they are not Send): it
-    // opens the services, runs, and writes the outputs.
+    // The telemetry thread publishes omm/<robot>/status from the snapshot
+    // the loop leaves each cycle (omm_controller::telemetry); it owns its
+    // own node and publisher, so monitors that attach or leave make it,
+    // not the loop, allocate.
+    let slot = Arc::new(StatusSlot::new());
+    let (telemetry, telemetry_ready) = spawn_telemetry(&slot, &cfg)?;
+    if let Err(e) = telemetry_ready {
+        slot.close();
+        let _ = telemetry.join();
+        return Err(Fail::Ipc(e.to_string()));
+    }
+    // The loop thread owns every other iceoryx2 object (they are not Send):
+    // it opens the services, runs, and writes the outputs.
     let stack = (cfg.prefault_stack_kib + 512) * 1024;
+    let loop_slot = Arc::clone(&slot);
     let handle = std::thread::Builder::new()
         .name(LOOP_THREAD.into())
         .stack_size(stack)
-        .spawn(move || loop_thread(cfg, scenario, law, dir, counting))
+        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot))
         .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
-    match handle.join() {
+    let r = handle.join();
+    slot.close();
+    let _ = telemetry.join();
+    match r {
         Ok(r) => r,
         Err(_) => Err(Fail::Run("the loop thread panicked".into())),
     }
+}
+
+/// Starts the telemetry thread and waits until its publisher exists (or failed).
+fn spawn_telemetry(
+    slot: &Arc<StatusSlot>,
+    cfg: &ControllerConfig,
+) -> Result<(std::thread::JoinHandle<PublisherStats>, Result<(), IpcError>), Fail> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let robot = cfg.robot.clone();
+    let rate = cfg.status_rate_hz;
+    let slot = Arc::clone(slot);
+    let handle = std::thread::Builder::new()
+        .name(TELEMETRY_THREAD.into())
+        .spawn(move || {
+            telemetry::run_publisher(slot, &robot, rate, |r| {
+                let _ = tx.send(r);
+            })
+        })
+        .map_err(|e| Fail::Run(format!("cannot start the telemetry thread: {e}")))?;
+    let ready = rx
+        .recv()
+        .unwrap_or_else(|_| Err(IpcError::Other {
+            context: "telemetry thread".into(),
+            detail: "exited before opening omm/<robot>/status".into(),
+        }));
+    Ok((handle, ready))
 }
 
 /// The iceoryx2 objects of one run. Field order is drop order: the ports
 /// go before the services they belong to, the node last.
 struct Services {
     ports: Option<IpcPorts>,
-    _channels: (
-        Channel<PlantState>,
-        Channel<ControllerStatus>,
-        Channel<Command>,
-        Channel<Trajectory>,
-    ),
+    _channels: (Channel<PlantState>, Channel<Command>, Channel<Trajectory>),
     _node: Node<Ipc>,
     /// Dead nodes whose resources were removed at start.
     cleaned: usize,
 }
 
-/// Cleans dead nodes, creates the node and opens the four services
-/// (state subscriber first, then status, the single command publisher and
-/// the trajectory subscriber).
-fn open_services(robot: &str) -> Result<Services, Fail> {
+/// Cleans dead nodes, creates the node and opens the loop's three services
+/// (state subscriber first, then the single command publisher and the
+/// trajectory subscriber; status belongs to the telemetry thread).
+fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail> {
     let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
     let icfg = ipc::config().map_err(ipc_err)?;
     let (dead, cleaned) = ipc::cleanup_dead_nodes(&icfg);
@@ -285,15 +333,11 @@ fn open_services(robot: &str) -> Result<Services, Fail> {
     let node = ipc::create_node("omm-controller", &icfg).map_err(ipc_err)?;
     let state_ch = Channel::<PlantState>::open(&node, &state_service(robot), qos::MAX_PUBLISHERS)
         .map_err(ipc_err)?;
-    let status_ch =
-        Channel::<ControllerStatus>::open(&node, &status_service(robot), qos::MAX_PUBLISHERS)
-            .map_err(ipc_err)?;
     // Subscribe before publishing commands: a peer that waits for the command
     // publisher to appear, then publishes its first state, must find this
     // subscriber connected (history reaches a late subscriber only on the
     // publisher's next send).
     let state_rx = state_ch.receiver().map_err(ipc_err)?;
-    let status_tx = status_ch.sender().map_err(ipc_err)?;
     let cmd_ch =
         Channel::<Command>::open(&node, &command_service(robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(ipc_err)?;
@@ -313,10 +357,10 @@ fn open_services(robot: &str) -> Result<Services, Fail> {
         ports: Some(IpcPorts {
             state: state_rx,
             command,
-            status: status_tx,
+            status,
             trajectory: Some(traj_rx),
         }),
-        _channels: (state_ch, status_ch, cmd_ch, traj_ch),
+        _channels: (state_ch, cmd_ch, traj_ch),
         _node: node,
         cleaned,
     })
@@ -346,7 +390,8 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,
-        status_every: cfg.status_every,
+        // A snapshot every cycle; the telemetry thread publishes at status_rate_hz.
+        status_every: 1,
         max_periods,
         alloc_warmup_cycles: cfg.alloc_warmup_cycles,
         log_every: cfg.log.every,
@@ -394,8 +439,9 @@ fn loop_thread(
     law: ArmLaw,
     dir: PathBuf,
     counting: bool,
+    status: Arc<StatusSlot>,
 ) -> Result<(), Fail> {
-    let mut services = open_services(&cfg.robot)?;
+    let mut services = open_services(&cfg.robot, status)?;
     let ports = services.ports.take().expect("opened with ports");
     let loop_cfg = loop_config(&cfg, scenario.settle_s);
     let safety = SafetyConfig {

@@ -63,7 +63,7 @@ pub trait Ports {
     fn drain_state_events(&mut self) {}
     /// Publishes a command; false on failure. Real-time safe.
     fn send_command(&mut self, c: &Command) -> bool;
-    /// Publishes a status sample; false on failure. Real-time safe.
+    /// Leaves (or publishes) a status sample; false on failure. Real-time safe.
     fn send_status(&mut self, s: &ControllerStatus) -> bool;
     /// The oldest trajectory message not yet taken, if any. Real-time safe.
     fn next_trajectory(&mut self) -> Option<Trajectory> {
@@ -94,15 +94,17 @@ impl Clock for MonotonicClock {
     }
 }
 
-/// iceoryx2 ports: state subscriber, command and status publishers.
+/// iceoryx2 ports: state subscriber, command publisher, trajectory
+/// subscriber, and the status snapshot slot (published by the telemetry
+/// thread, [`crate::telemetry`]).
 #[derive(Debug)]
 pub struct IpcPorts {
     /// `omm/<robot>/state`.
     pub state: Receiver<PlantState>,
     /// `omm/<robot>/command` (the single publisher).
     pub command: Sender<Command>,
-    /// `omm/<robot>/status`.
-    pub status: Sender<ControllerStatus>,
+    /// The snapshot slot the telemetry thread publishes `omm/<robot>/status` from.
+    pub status: std::sync::Arc<crate::telemetry::StatusSlot>,
     /// `omm/<robot>/trajectory` (None: no trajectory subscriber).
     pub trajectory: Option<Receiver<Trajectory>>,
 }
@@ -126,7 +128,8 @@ impl Ports for IpcPorts {
     }
     #[inline]
     fn send_status(&mut self, s: &ControllerStatus) -> bool {
-        self.status.send(s).is_ok()
+        self.status.write(s);
+        true
     }
     #[inline]
     fn next_trajectory(&mut self) -> Option<Trajectory> {
@@ -163,7 +166,8 @@ pub struct LoopConfig {
     pub command_validity_ns: u64,
     /// Lockstep: longest wait for a state before a Hold cycle [ns].
     pub lockstep_timeout_ns: u64,
-    /// Status every N cycles (≥ 1).
+    /// Status snapshot every N cycles (≥ 1; the process uses 1, its telemetry
+    /// thread publishes at `status_rate_hz`).
     pub status_every: u32,
     /// Realtime: cycles to run; lockstep: states to answer; paced: states to
     /// answer, and at most this many periods of wall time after the first

@@ -65,6 +65,10 @@ struct Args {
     /// Lockstep: wall-clock wait for each state's command before stepping in safe state [s].
     #[arg(long, default_value_t = 1.0)]
     lockstep_timeout: f64,
+    /// iceoryx2 domain (its file prefix): processes meet only within one
+    /// domain (default: OMM_IOX_PREFIX, else iceoryx2's).
+    #[arg(long)]
+    domain: Option<String>,
 }
 
 fn usage(message: String) -> ExitCode {
@@ -85,6 +89,11 @@ fn main() -> ExitCode {
     };
     if let Err(m) = omm_shared::abi::validate_robot_name(&args.robot) {
         return usage(format!("--robot: {m}"));
+    }
+    if let Some(d) = &args.domain {
+        if let Err(m) = omm_shared::ipc::set_domain(d) {
+            return usage(format!("--domain: {m}"));
+        }
     }
     let duration_ns = match args.duration {
         None => None,

@@ -23,6 +23,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use std::fmt;
 use std::time::Duration;
 
@@ -92,15 +93,93 @@ pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Error);
 }
 
+/// iceoryx2's configuration type (re-exported for users without a direct
+/// iceoryx2 dependency).
+pub type IoxConfig = Config;
+
+/// The domain chosen with [`set_domain`] (`--domain NAME`).
+static DOMAIN: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+
+/// Longest domain name accepted by [`set_domain`].
+pub const MAX_DOMAIN_LEN: usize = 32;
+
+/// Checks a domain name: 1..=32 characters of `A-Z a-z 0-9 _ -`.
+pub fn validate_domain(name: &str) -> Result<(), String> {
+    if name.is_empty() || name.len() > MAX_DOMAIN_LEN {
+        return Err(format!(
+            "'{name}' must be 1..={MAX_DOMAIN_LEN} characters long"
+        ));
+    }
+    if let Some(c) = name
+        .chars()
+        .find(|c| !(c.is_ascii_alphanumeric() || *c == '_' || *c == '-'))
+    {
+        return Err(format!(
+            "'{name}' contains '{c}': only A-Z, a-z, 0-9, '_' and '-' are allowed"
+        ));
+    }
+    Ok(())
+}
+
+/// Selects the iceoryx2 domain of this process (`--domain NAME`): iceoryx2's
+/// file prefix becomes `NAME` (as in iceoryx2's `domains` example), so the
+/// services of different domains on one machine never meet. Overrides
+/// `OMM_IOX_PREFIX`. Call before [`config`]; a second call is refused.
+pub fn set_domain(name: &str) -> Result<(), String> {
+    validate_domain(name)?;
+    DOMAIN
+        .set(name.to_string())
+        .map_err(|_| "the domain is already set".to_string())
+}
+
+/// The domain (the iceoryx2 file prefix) this process uses: the one given
+/// to [`set_domain`], else `OMM_IOX_PREFIX`, else None (iceoryx2's default).
+pub fn domain() -> Option<String> {
+    DOMAIN
+        .get()
+        .cloned()
+        .or_else(|| std::env::var(PREFIX_ENV).ok())
+}
+
 /// iceoryx2's configuration: the built-in defaults (no config file is read),
-/// with the prefix from `OMM_IOX_PREFIX` when set.
+/// with the prefix from [`set_domain`] (`--domain`) or, failing that,
+/// `OMM_IOX_PREFIX` when set.
 pub fn config() -> Result<Config, IpcError> {
     let mut c = Config::default();
-    if let Ok(p) = std::env::var(PREFIX_ENV) {
+    if let Some(d) = DOMAIN.get() {
+        c.global.prefix = FileName::new(d.as_bytes())
+            .map_err(|e| other(format!("--domain '{d}' is not a valid file prefix"), e))?;
+    } else if let Ok(p) = std::env::var(PREFIX_ENV) {
         c.global.prefix = FileName::new(p.as_bytes())
             .map_err(|e| other(format!("{PREFIX_ENV}='{p}' is not a valid file prefix"), e))?;
     }
     Ok(c)
+}
+
+/// The robots that have omm services in this domain now: the `<robot>` of
+/// every publish-subscribe service named `omm/<robot>/status` or
+/// `omm/<robot>/state`, sorted, without duplicates.
+pub fn list_robots(cfg: &Config) -> Result<Vec<String>, IpcError> {
+    let mut robots = Vec::new();
+    Ipc::list(cfg, |svc| {
+        if let MessagingPattern::PublishSubscribe(_) = svc.static_details.messaging_pattern() {
+            let name = svc.static_details.name().to_string();
+            if let Some(rest) = name.strip_prefix("omm/") {
+                for topic in ["/status", "/state"] {
+                    if let Some(r) = rest.strip_suffix(topic) {
+                        if !r.is_empty() && !r.contains('/') {
+                            robots.push(r.to_string());
+                        }
+                    }
+                }
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| other("listing the iceoryx2 services", e))?;
+    robots.sort();
+    robots.dedup();
+    Ok(robots)
 }
 
 /// Creates a node named `name` (signal handling stays with the process).

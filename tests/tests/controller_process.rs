@@ -321,7 +321,7 @@ fn an_invalid_config_exits_non_zero_naming_the_field() {
         ("period_ns = 0\n", "period_ns"),
         ("bogus_field = 1\n", "bogus_field"),
         ("[limits]\nangle_rad = -1.0\n", "limits.angle_rad"),
-        ("status_every = 0\n", "status_every"),
+        ("status_rate_hz = 0.0\n", "status_rate_hz"),
     ];
     for (i, (text, field)) in cases.iter().enumerate() {
         let file = out.join(format!("bad{i}.toml"));
