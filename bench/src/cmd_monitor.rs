@@ -1,11 +1,11 @@
 //! `omm monitor`: watch a running robot live (docs/monitor.md).
 //!
 //! ```text
-//! omm monitor [--robot R] [--json] [--once] [--domain NAME] [--status-only]
+//! omm monitor [--robot R] [--json] [--once] [--domain NAME] [--state]
 //! ```
 //!
 //! Subscribes to `omm/<robot>/status` (published by the controller's
-//! telemetry thread at `status_rate_hz`) and, unless `--status-only`, to
+//! telemetry thread at `status_rate_hz`) and, with `--state`, to
 //! `omm/<robot>/state` for the plant's status bits, the state rate and age.
 //! It never subscribes to `omm/<robot>/command`. Without `--robot` it lists
 //! the robots that have omm services in the domain and watches the only one.
@@ -41,10 +41,13 @@ pub struct Args {
     /// iceoryx2 domain (file prefix) to watch [default: OMM_IOX_PREFIX, else iceoryx2's].
     #[arg(long, value_name = "NAME")]
     domain: Option<String>,
-    /// Watch omm/<robot>/status only: do not subscribe to omm/<robot>/state
-    /// (no plant status bits, state age; see docs/monitor.md for why you might).
+    /// Also subscribe to omm/<robot>/state for the plant's status bits and the
+    /// state's age. Costs the plant's loop about 105 allocations and the
+    /// shared-memory set-up each time a monitor attaches and leaves
+    /// (iceoryx2 0.9.3 sets connections up on the publisher's thread;
+    /// docs/monitor.md), so it is off by default.
     #[arg(long)]
-    status_only: bool,
+    state: bool,
     /// --json/--once: longest wait for a robot and for its first sample [s]; 0 = forever.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     wait: f64,
@@ -110,7 +113,6 @@ fn several(robots: &[String]) -> CliError {
 
 /// The connection to one robot's telemetry.
 struct Feed {
-    robot: String,
     status_ch: Channel<ControllerStatus>,
     status_rx: Receiver<ControllerStatus>,
     state: Option<(Channel<PlantState>, Receiver<PlantState>)>,
@@ -161,7 +163,6 @@ impl Feed {
             None
         };
         Ok(Self {
-            robot: robot.to_string(),
             status_ch,
             status_rx,
             state,
@@ -305,7 +306,7 @@ fn run_json(args: &Args, cfg: &ipc::IoxConfig) -> Result<ExitCode, CliError> {
             }
         }
     };
-    let mut feed = Feed::open(&robot, cfg, !args.status_only)?;
+    let mut feed = Feed::open(&robot, cfg, args.state)?;
     let end = (args.duration > 0.0).then(|| Instant::now() + Duration::from_secs_f64(args.duration));
     let waiting_since = Instant::now();
     let mut stdout = std::io::stdout().lock();
@@ -423,7 +424,7 @@ mod tui {
                 next_find = Instant::now() + Duration::from_secs(1);
                 match find_robot(args, cfg)? {
                     Found::One(r) => {
-                        app.feed = Some(Feed::open(&r, cfg, !args.status_only)?);
+                        app.feed = Some(Feed::open(&r, cfg, args.state)?);
                         app.robot = Some(r);
                         app.others.clear();
                     }
@@ -539,7 +540,7 @@ mod tui {
         }
         f.render_widget(Paragraph::new(lines), head);
         f.render_widget(
-            Paragraph::new(" q quit   (status only from omm/<robot>/status; plant bits from omm/<robot>/state)")
+            Paragraph::new(" q quit   (omm/<robot>/status; with --state also omm/<robot>/state)")
                 .style(Style::default().fg(Color::DarkGray)),
             foot,
         );
@@ -629,7 +630,8 @@ mod tui {
                     } else {
                         Style::default().fg(Color::DarkGray)
                     };
-                    spans.push(Span::styled(format!("{name}"), style));
+                    let mark = if on { "●" } else { "○" };
+                    spans.push(Span::styled(format!("{mark} {name}"), style));
                     spans.push(Span::raw("  "));
                 }
                 l.push(Line::from(spans));
@@ -637,7 +639,7 @@ mod tui {
             None => l.push(Line::from(if feed.state.is_some() {
                 " no state sample yet"
             } else {
-                " --status-only: plant bits not watched"
+                " plant bits not watched (--state watches omm/<robot>/state)"
             })),
         }
         let hz = |v: Option<f64>| v.map_or("—".into(), |x| format!("{x:.0} Hz"));

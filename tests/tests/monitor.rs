@@ -74,8 +74,9 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
     let out = temp_dir("mon-json");
     let _ = bin_path("omm");
     let mut run = omm_run(&iso, &out, 8.0);
-    // A JSON monitor for the whole run (status only: it never touches the plant's state publisher).
-    let (mut mon, jsonl, err) = monitor_json(&iso, &out, "whole", &["--status-only", "--wait", "20"]);
+    // A JSON monitor for the whole run (status only, the default: it never
+    // touches the plant's state publisher).
+    let (mut mon, jsonl, err) = monitor_json(&iso, &out, "whole", &["--wait", "20"]);
     wait_until("first JSON sample", || !samples(&jsonl).is_empty());
 
     // Monitors attach and leave mid-run: `omm monitor --once` processes, and
@@ -94,7 +95,7 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
             }
         } // dropped: the subscriber leaves
         let mut c = iso.command("omm");
-        c.args(["monitor", "--once", "--status-only", "--robot", &iso.robot]);
+        c.args(["monitor", "--once", "--robot", &iso.robot]);
         let o = c.output().unwrap();
         assert!(o.status.success(), "omm monitor --once #{i}: {}", String::from_utf8_lossy(&o.stderr));
         let line = String::from_utf8_lossy(&o.stdout);
@@ -186,7 +187,7 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
     let mut run = omm_run(&iso, &out, 6.0);
     let session = format!("omm-test-{}", iso.robot);
     let cmd = format!(
-        "env {}={} {} monitor --robot {}",
+        "env {}={} {} monitor --state --robot {}",
         ipc::PREFIX_ENV,
         iso.prefix,
         omm.display(),
@@ -216,7 +217,7 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
     assert!(screen.contains(&iso.robot), "the robot's name on screen:\n{screen}");
     assert!(screen.contains(" RUN "), "the mode on screen:\n{screen}");
     assert!(screen.contains("cycles") && screen.contains("tracking error"), "{screen}");
-    assert!(screen.contains("simulated"), "the plant's status bits:\n{screen}");
+    assert!(screen.contains("● simulated") && screen.contains("○ e-stop"), "the plant's status bits:\n{screen}");
     let _ = Command::new("tmux").args(["send-keys", "-t", &session, "q"]).status();
     let t0 = Instant::now();
     let mut gone = false;
@@ -236,4 +237,32 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
     }
     assert!(gone, "q quits the TUI");
     assert!(run.wait(Duration::from_secs(60)).success(), "{}", run.output());
+}
+
+#[test]
+fn a_state_subscriber_costs_the_plant_a_bounded_one_off_per_attach_never_per_cycle() {
+    // iceoryx2 0.9.3 sets a connection up (and tears it down) on the
+    // publisher's thread; `omm monitor --state` subscribes to the plant's
+    // state. Measured: about 105 allocations per attach + leave, none while
+    // attached (docs/monitor.md). Each monitor here stays ~1 s (≈ 1000
+    // plant cycles), so a per-cycle cost would show as thousands.
+    let iso = Isolation::new("mon-state");
+    let out = temp_dir("mon-state");
+    let _ = bin_path("omm");
+    let mut run = omm_run(&iso, &out, 8.0);
+    std::thread::sleep(Duration::from_secs(2));
+    let attaches = 3;
+    for i in 0..attaches {
+        let mut c = iso.command("omm");
+        c.args(["monitor", "--json", "--state", "--duration", "1", "--robot", &iso.robot]);
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "monitor #{i}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    assert!(run.wait(Duration::from_secs(60)).success(), "{}", run.output());
+    let ctl = read_json(&out.join("controller").join("summary.json"));
+    assert_eq!(ctl["loop_allocations"]["count"], 0, "{}", ctl["loop_allocations"]);
+    let plant = read_json(&out.join("plant").join("summary.json"));
+    let n = plant["loop_allocations"]["count"].as_u64().unwrap();
+    assert!(n > 0, "the state subscribers made the plant's publisher set connections up");
+    assert!(n <= 150 * attaches + 1, "{n} allocations for {attaches} attaches: more than a one-off each");
 }
