@@ -762,6 +762,8 @@ struct Session<'a> {
     idx: usize,
     total: usize,
     cyclictest_broken: bool,
+    /// "windows done / left" on a terminal (None: plain lines only).
+    progress: Option<indicatif::ProgressBar>,
 }
 
 impl<'a> Session<'a> {
@@ -774,6 +776,18 @@ impl<'a> Session<'a> {
             idx: 0,
             total,
             cyclictest_broken: false,
+            progress: omm_bench::progress::line(
+                total as u64,
+                "{bar:24} {pos}/{len} windows done, {msg}",
+            ),
+        }
+    }
+
+    /// A result line: above the progress line on a terminal, plain otherwise.
+    fn say(&self, line: String) {
+        match &self.progress {
+            Some(pb) => pb.println(line),
+            None => println!("{line}"),
         }
     }
 
@@ -827,15 +841,33 @@ impl<'a> Session<'a> {
             .join("windows")
             .join(format!("{idx:03}-{}", w.slug()));
         let robot = format!("{}-{idx:03}", self.plan.robot);
-        print!(
+        let head = format!(
             "[{idx}/{}] {} ({:.1} s) … ",
             self.total,
             w.slug(),
             self.plan.window
         );
-        use std::io::Write;
-        let _ = std::io::stdout().flush();
-        match self.plan.run_window(w, &wdir, &robot) {
+        if let Some(pb) = &self.progress {
+            pb.set_position(idx as u64 - 1);
+            pb.set_message(format!("{} left; now {}", self.total + 1 - idx, w.slug()));
+        } else {
+            print!("{head}");
+            use std::io::Write;
+            let _ = std::io::stdout().flush();
+        }
+        let head = if self.progress.is_some() {
+            head
+        } else {
+            String::new()
+        };
+        let result = self.plan.run_window(w, &wdir, &robot);
+        if let Some(pb) = &self.progress {
+            pb.set_position(idx as u64);
+            if idx == self.total {
+                omm_bench::progress::finish(self.progress.take());
+            }
+        }
+        match result {
             Ok(hs) => {
                 let mut parts = Vec::new();
                 for (k, h) in hs {
@@ -848,11 +880,11 @@ impl<'a> Session<'a> {
                     ));
                     self.agg.add(k, &h);
                 }
-                println!("{}", parts.join("; "));
+                self.say(format!("{head}{}", parts.join("; ")));
                 true
             }
             Err(e) => {
-                println!("FAILED");
+                self.say(format!("{head}FAILED"));
                 eprintln!("omm bench: window {idx} ({}): {e}", w.slug());
                 if matches!(w, Win::Cyclictest { .. }) {
                     // A baseline tool that cannot run here (e.g. not

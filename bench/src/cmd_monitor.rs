@@ -72,7 +72,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     }
     for (name, v) in [("--wait", args.wait), ("--duration", args.duration)] {
         if !(v.is_finite() && v >= 0.0) {
-            return Err(CliError::arg(name, format!("{v} must be finite and >= 0 [s]")));
+            return Err(CliError::arg(
+                name,
+                format!("{v} must be finite and >= 0 [s]"),
+            ));
         }
     }
     ipc::init_logging();
@@ -307,7 +310,8 @@ fn run_json(args: &Args, cfg: &ipc::IoxConfig) -> Result<ExitCode, CliError> {
         }
     };
     let mut feed = Feed::open(&robot, cfg, args.state)?;
-    let end = (args.duration > 0.0).then(|| Instant::now() + Duration::from_secs_f64(args.duration));
+    let end =
+        (args.duration > 0.0).then(|| Instant::now() + Duration::from_secs_f64(args.duration));
     let waiting_since = Instant::now();
     let mut stdout = std::io::stdout().lock();
     loop {
@@ -316,13 +320,20 @@ fn run_json(args: &Args, cfg: &ipc::IoxConfig) -> Result<ExitCode, CliError> {
         }
         let (s, change) = feed.poll(Duration::from_millis(100));
         match change {
-            Some(Presence::Stopped) => eprintln!("omm monitor: {robot}: stopped (no status publisher)"),
-            Some(Presence::Restarted) => eprintln!("omm monitor: {robot}: restarted (status seq went back)"),
+            Some(Presence::Stopped) => {
+                eprintln!("omm monitor: {robot}: stopped (no status publisher)")
+            }
+            Some(Presence::Restarted) => {
+                eprintln!("omm monitor: {robot}: restarted (status seq went back)")
+            }
             _ => {}
         }
         if let Some(s) = s {
             let line = to_json(&robot, &s);
-            if writeln!(stdout, "{line}").and_then(|_| stdout.flush()).is_err() {
+            if writeln!(stdout, "{line}")
+                .and_then(|_| stdout.flush())
+                .is_err()
+            {
                 // The reader went away (e.g. `| head -1`): done.
                 return Ok(ExitCode::SUCCESS);
             }
@@ -439,14 +450,21 @@ mod tui {
                     app.note_at = Instant::now();
                     app.note = match c {
                         Presence::Live => "robot is up: status samples arrive".into(),
-                        Presence::Stopped => "robot stopped: no status publisher (waiting for it to come back)".into(),
-                        Presence::Restarted => "robot restarted: a new controller process (history cleared)".into(),
+                        Presence::Stopped => {
+                            "robot stopped: no status publisher (waiting for it to come back)"
+                                .into()
+                        }
+                        Presence::Restarted => {
+                            "robot restarted: a new controller process (history cleared)".into()
+                        }
                         Presence::Waiting => String::new(),
                     };
                 }
                 // Status samples stopped without the publisher leaving (e.g. a hung process).
                 if app.presence == Presence::Live
-                    && feed.last.is_some_and(|(_, t)| t.elapsed() > Duration::from_secs(2))
+                    && feed
+                        .last
+                        .is_some_and(|(_, t)| t.elapsed() > Duration::from_secs(2))
                 {
                     app.presence = Presence::Stopped;
                     app.note = "no status sample for 2 s".into();
@@ -465,7 +483,8 @@ mod tui {
                 if let Event::Key(k) =
                     event::read().map_err(|e| CliError::msg(format!("terminal: {e}")))?
                 {
-                    let ctrl_c = k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
+                    let ctrl_c =
+                        k.code == KeyCode::Char('c') && k.modifiers.contains(KeyModifiers::CONTROL);
                     if k.kind == KeyEventKind::Press
                         && (matches!(k.code, KeyCode::Char('q') | KeyCode::Esc) || ctrl_c)
                     {
@@ -479,7 +498,10 @@ mod tui {
     fn kv(k: &str, v: String) -> Vec<Span<'static>> {
         vec![
             Span::styled(format!("{k} "), Style::default().fg(Color::DarkGray)),
-            Span::styled(format!("{v}   "), Style::default().add_modifier(Modifier::BOLD)),
+            Span::styled(
+                format!("{v}   "),
+                Style::default().add_modifier(Modifier::BOLD),
+            ),
         ]
     }
 
@@ -498,15 +520,22 @@ mod tui {
         let robot = app.robot.clone().unwrap_or_else(|| "—".into());
         let last = app.feed.as_ref().and_then(|fd| fd.last.map(|(s, _)| s));
         let (mode_text, mode_style) = match (app.presence, last) {
-            (Presence::Live | Presence::Restarted, Some(s)) if s.mode == MODE_RUN => {
-                ("RUN".to_string(), Style::default().fg(Color::Black).bg(Color::Green))
-            }
+            (Presence::Live | Presence::Restarted, Some(s)) if s.mode == MODE_RUN => (
+                "RUN".to_string(),
+                Style::default().fg(Color::Black).bg(Color::Green),
+            ),
             (Presence::Live | Presence::Restarted, Some(s)) => (
                 format!("HOLD ({})", hold_reason_text(s.hold_reason)),
                 Style::default().fg(Color::Black).bg(Color::Yellow),
             ),
-            (Presence::Stopped, _) => ("STOPPED".into(), Style::default().fg(Color::White).bg(Color::Red)),
-            _ => ("WAITING".into(), Style::default().fg(Color::Black).bg(Color::Gray)),
+            (Presence::Stopped, _) => (
+                "STOPPED".into(),
+                Style::default().fg(Color::White).bg(Color::Red),
+            ),
+            _ => (
+                "WAITING".into(),
+                Style::default().fg(Color::Black).bg(Color::Gray),
+            ),
         };
         let mut l1 = vec![Span::styled(
             format!(" omm monitor  robot {robot} "),
@@ -519,14 +548,20 @@ mod tui {
             if app.others.is_empty() {
                 "waiting for a robot with omm services in this domain…".to_string()
             } else {
-                format!("several robots: {} — restart with --robot NAME", app.others.join(", "))
+                format!(
+                    "several robots: {} — restart with --robot NAME",
+                    app.others.join(", ")
+                )
             }
         } else if app.note.is_empty() {
             "waiting for the first status sample…".into()
         } else {
             format!("{} ({} s ago)", app.note, app.note_at.elapsed().as_secs())
         };
-        lines.push(Line::from(Span::styled(format!(" {note}"), Style::default().fg(Color::Cyan))));
+        lines.push(Line::from(Span::styled(
+            format!(" {note}"),
+            Style::default().fg(Color::Cyan),
+        )));
         if let Some(s) = last {
             let mut c = vec![Span::raw(" ")];
             c.extend(kv("controller", controller_name(s.controller).into()));
@@ -544,15 +579,20 @@ mod tui {
                 .style(Style::default().fg(Color::DarkGray)),
             foot,
         );
-        let Some(feed) = app.feed.as_ref() else { return };
+        let Some(feed) = app.feed.as_ref() else {
+            return;
+        };
         let [left, right] =
-            Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)]).areas(body);
+            Layout::horizontal([Constraint::Percentage(55), Constraint::Percentage(45)])
+                .areas(body);
         draw_tracking(f, left, feed);
         draw_side(f, right, feed);
     }
 
     fn draw_tracking(f: &mut Frame, area: Rect, feed: &Feed) {
-        let block = Block::default().borders(Borders::ALL).title(" tracking error q_d − q (last 60 s) ");
+        let block = Block::default()
+            .borders(Borders::ALL)
+            .title(" tracking error q_d − q (last 60 s) ");
         let inner = block.inner(area);
         f.render_widget(block, area);
         let rows = Layout::vertical([Constraint::Length(2); 7]).split(inner);
@@ -573,7 +613,9 @@ mod tui {
                 .map(|s| (s.error[i].abs() * 1e6).min(u64::MAX as f64) as u64)
                 .collect();
             f.render_widget(
-                Sparkline::default().data(&data).style(Style::default().fg(Color::Cyan)),
+                Sparkline::default()
+                    .data(&data)
+                    .style(Style::default().fg(Color::Cyan)),
                 spark,
             );
         }
@@ -598,13 +640,24 @@ mod tui {
         let mut compute: Vec<u64> = feed.history.iter().map(|s| s.compute_ns_last).collect();
         let n = compute.len();
         let p = |v: &mut Vec<u64>, q: f64| percentile(v, q).map_or("—".into(), fmt_us);
-        let (p50, p99, pmax) = (p(&mut compute, 50.0), p(&mut compute, 99.0), p(&mut compute, 100.0));
+        let (p50, p99, pmax) = (
+            p(&mut compute, 50.0),
+            p(&mut compute, 99.0),
+            p(&mut compute, 100.0),
+        );
         let mut l = Vec::new();
         if let Some((s, _)) = feed.last {
             l.push(Line::from(
-                [kv("compute last", fmt_us(s.compute_ns_last)), kv("max", fmt_us(s.compute_ns_max))].concat(),
+                [
+                    kv("compute last", fmt_us(s.compute_ns_last)),
+                    kv("max", fmt_us(s.compute_ns_max)),
+                ]
+                .concat(),
             ));
-            l.push(Line::from(kv("wake latency max", fmt_us(s.wake_latency_ns_max))));
+            l.push(Line::from(kv(
+                "wake latency max",
+                fmt_us(s.wake_latency_ns_max),
+            )));
         }
         l.push(Line::from(
             [kv("compute p50", p50), kv("p99", p99), kv("max", pmax)].concat(),
@@ -644,11 +697,16 @@ mod tui {
         }
         let hz = |v: Option<f64>| v.map_or("—".into(), |x| format!("{x:.0} Hz"));
         l.push(Line::from(
-            [kv("state rate", hz(feed.state_rate())), kv("command rate", hz(feed.command_rate_hz))].concat(),
+            [
+                kv("state rate", hz(feed.state_rate())),
+                kv("command rate", hz(feed.command_rate_hz)),
+            ]
+            .concat(),
         ));
         l.push(Line::from(kv(
             "state age",
-            feed.state_age_ms().map_or("—".into(), |a| format!("{a:.2} ms")),
+            feed.state_age_ms()
+                .map_or("—".into(), |a| format!("{a:.2} ms")),
         )));
         if let Some((s, _)) = feed.last {
             l.push(Line::from(kv("state seq", s.state_seq.to_string())));
@@ -663,8 +721,18 @@ mod tui {
             if s.reference == REFERENCE_TRAJECTORY {
                 l.push(Line::from(
                     [
-                        kv("in force", if s.traj_active_seq == 0 { "none (holding)".into() } else { format!("seq {}", s.traj_active_seq) }),
-                        kv("left", format!("{:.2} s", s.traj_time_left_ns as f64 * 1e-9)),
+                        kv(
+                            "in force",
+                            if s.traj_active_seq == 0 {
+                                "none (holding)".into()
+                            } else {
+                                format!("seq {}", s.traj_active_seq)
+                            },
+                        ),
+                        kv(
+                            "left",
+                            format!("{:.2} s", s.traj_time_left_ns as f64 * 1e-9),
+                        ),
                     ]
                     .concat(),
                 ));

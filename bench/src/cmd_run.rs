@@ -100,7 +100,10 @@ impl Progress {
             }
         }
         // Lockstep runs on simulated time: the status's sim time is the progress.
-        let t = self.last.map_or(wall_s, |s| s.sim_time_ns as f64 * 1e-9).min(self.total_s);
+        let t = self
+            .last
+            .map_or(wall_s, |s| s.sim_time_ns as f64 * 1e-9)
+            .min(self.total_s);
         bar.set_position((t * 10.0).round() as u64);
         let msg = match self.last {
             None => format!("{t:.1}/{:.0} s  waiting for the controller's status", self.total_s),

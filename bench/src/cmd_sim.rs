@@ -4,7 +4,6 @@
 use crate::cli::CliError;
 use omm_bench::simrun::{self, Row, SimOptions};
 use omm_shared::scenario::{ControllerKind, Scenario};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -82,25 +81,24 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             log_every: args.log_every,
         };
         let mut rows = Vec::with_capacity((duration * 1000.0 / args.log_every as f64) as usize + 2);
-        let mut next_report = 0.1;
-        let long = duration >= 20.0 && std::io::stderr().is_terminal();
+        // Simulated time on a terminal (indicatif); nothing when piped.
+        let pb = omm_bench::progress::line((duration * 10.0).round() as u64, "{bar:24} {msg}");
         let t0 = Instant::now();
+        let mut next_update = 0.0;
         let tracking = simrun::run(&scenario, &opts, |r| {
             rows.push(*r);
-            if long && r.t >= next_report * duration {
-                eprint!(
-                    "\r{name}: {:>3.0}% ({:.0}/{duration:.0} s simulated)",
-                    next_report * 100.0,
-                    r.t
-                );
-                next_report += 0.1;
+            if let Some(pb) = pb.as_ref().filter(|_| r.t >= next_update) {
+                next_update = r.t + 0.1;
+                pb.set_position((r.t * 10.0).round() as u64);
+                pb.set_message(format!("{name}: {:.1}/{duration:.0} s simulated", r.t));
             }
         })
         .map_err(|e| CliError::arg("--scenario", e))?;
         let elapsed = t0.elapsed().as_secs_f64();
-        if long {
+        if pb.is_some() {
+            omm_bench::progress::finish(pb);
             eprintln!(
-                "\r{name}: done in {elapsed:.2} s ({:.0}× real time)           ",
+                "{name}: done in {elapsed:.2} s ({:.0}× real time)",
                 duration / elapsed
             );
         }

@@ -11,7 +11,11 @@ use std::process::ExitCode;
 #[command(disable_help_flag = true)]
 pub struct Args {
     /// Arguments of omm-tunnel, e.g. --export --domain A --listen tcp/0.0.0.0:7447.
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
+    #[arg(
+        trailing_var_arg = true,
+        allow_hyphen_values = true,
+        value_name = "ARGS"
+    )]
     args: Vec<String>,
 }
 

@@ -27,6 +27,7 @@ use omm_controller::runtime::{
     metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
 };
 use omm_controller::safety::SafetyConfig;
+use omm_controller::telemetry::{self, PublisherStats, StatusSlot};
 use omm_controller::{ArmLaw, LawConfig};
 use omm_shared::abi::{command_service, qos, state_service, trajectory_service};
 use omm_shared::abi::{Command, PlantState, Trajectory};
@@ -34,7 +35,6 @@ use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::rt::{self, RtRequest};
 use omm_shared::scenario::{ControllerKind, Scenario};
-use omm_controller::telemetry::{self, PublisherStats, StatusSlot};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -288,7 +288,13 @@ fn run(cli: &Cli) -> Result<(), Fail> {
 fn spawn_telemetry(
     slot: &Arc<StatusSlot>,
     cfg: &ControllerConfig,
-) -> Result<(std::thread::JoinHandle<PublisherStats>, Result<(), IpcError>), Fail> {
+) -> Result<
+    (
+        std::thread::JoinHandle<PublisherStats>,
+        Result<(), IpcError>,
+    ),
+    Fail,
+> {
     let (tx, rx) = std::sync::mpsc::channel();
     let robot = cfg.robot.clone();
     let rate = cfg.status_rate_hz;
@@ -301,12 +307,12 @@ fn spawn_telemetry(
             })
         })
         .map_err(|e| Fail::Run(format!("cannot start the telemetry thread: {e}")))?;
-    let ready = rx
-        .recv()
-        .unwrap_or_else(|_| Err(IpcError::Other {
+    let ready = rx.recv().unwrap_or_else(|_| {
+        Err(IpcError::Other {
             context: "telemetry thread".into(),
             detail: "exited before opening omm/<robot>/status".into(),
-        }));
+        })
+    });
     Ok((handle, ready))
 }
 

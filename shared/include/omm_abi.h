@@ -209,7 +209,7 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
  * | offset | field | type | meaning |
  * |---|---|---|---|
  * | 0 | seq | u64 | +1 per status sample, starts at 1 |
- * | 8 | stamp_ns | u64 | `CLOCK_MONOTONIC` when published |
+ * | 8 | stamp_ns | u64 | `CLOCK_MONOTONIC` of the loop cycle that left the snapshot |
  * | 16 | state_seq | u64 | seq of the last state used |
  * | 24 | sim_time_ns | u64 | `sim_time_ns` of that state |
  * | 32 | cycles | u64 | loop cycles since start |
@@ -241,7 +241,7 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 typedef struct omm_ControllerStatus {
     /** +1 per status sample, starts at 1. */
     uint64_t seq;
-    /** `CLOCK_MONOTONIC` [ns] when published. */
+    /** `CLOCK_MONOTONIC` [ns] of the loop cycle that left the snapshot. */
     uint64_t stamp_ns;
     /** Seq of the last state used. */
     uint64_t state_seq;

@@ -235,7 +235,7 @@ pub const REFERENCE_TRAJECTORY: u32 = 1;
 /// | offset | field | type | meaning |
 /// |---|---|---|---|
 /// | 0 | seq | u64 | +1 per status sample, starts at 1 |
-/// | 8 | stamp_ns | u64 | `CLOCK_MONOTONIC` when published |
+/// | 8 | stamp_ns | u64 | `CLOCK_MONOTONIC` of the loop cycle that left the snapshot |
 /// | 16 | state_seq | u64 | seq of the last state used |
 /// | 24 | sim_time_ns | u64 | `sim_time_ns` of that state (the trajectory time) |
 /// | 32 | cycles | u64 | loop cycles since start |
@@ -269,7 +269,7 @@ pub const REFERENCE_TRAJECTORY: u32 = 1;
 pub struct ControllerStatus {
     /// +1 per status sample, starts at 1.
     pub seq: u64,
-    /// `CLOCK_MONOTONIC` [ns] when published.
+    /// `CLOCK_MONOTONIC` [ns] of the loop cycle that left the snapshot (the telemetry thread publishes it later).
     pub stamp_ns: u64,
     /// Seq of the last state used.
     pub state_seq: u64,

@@ -262,7 +262,9 @@ fn a_silent_plant_means_hold_and_resumed_states_mean_run() {
     let mut why = 0;
     while t0.elapsed() < SOON {
         if let Some(st) = plant.status.newest() {
-            if st.mode == MODE_HOLD && st.hold_reason != 0 {
+            // Samples taken before the silence's Hold (e.g. of the re-arming
+            // at start, still the newest at 10 Hz) say nothing about it.
+            if st.stamp_ns >= hold.stamp_ns && st.mode == MODE_HOLD && st.hold_reason != 0 {
                 why = st.hold_reason;
                 assert_eq!(st.state_seq, last);
                 assert!(st.cycles > 0 && st.hold_cycles > 0 && st.faults >= 1);

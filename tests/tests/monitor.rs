@@ -15,17 +15,30 @@ use std::time::{Duration, Instant};
 
 /// `omm run` for `iso`'s robot, paced, `duration` s, into `out`.
 fn omm_run(iso: &Isolation, out: &Path, duration: f64) -> Spawned {
+    std::fs::create_dir_all(out).unwrap();
     let mut c = iso.command("omm");
-    c.args(["run", "--mode", "paced", "--robot", &iso.robot, "--duration"])
-        .arg(duration.to_string())
-        .arg("--out")
-        .arg(out);
+    c.args([
+        "run",
+        "--mode",
+        "paced",
+        "--robot",
+        &iso.robot,
+        "--duration",
+    ])
+    .arg(duration.to_string())
+    .arg("--out")
+    .arg(out);
     Spawned::start("omm run", c, out.join("omm-run.log"))
 }
 
 /// `omm monitor --json` for `iso`'s robot with extra arguments; stdout into
 /// `out/<tag>.jsonl`, stderr into `out/<tag>.err`.
-fn monitor_json(iso: &Isolation, out: &Path, tag: &str, extra: &[&str]) -> (std::process::Child, std::path::PathBuf, std::path::PathBuf) {
+fn monitor_json(
+    iso: &Isolation,
+    out: &Path,
+    tag: &str,
+    extra: &[&str],
+) -> (std::process::Child, std::path::PathBuf, std::path::PathBuf) {
     let jsonl = out.join(format!("{tag}.jsonl"));
     let err = out.join(format!("{tag}.err"));
     let mut c = iso.command("omm");
@@ -41,7 +54,10 @@ fn samples(path: &Path) -> Vec<serde_json::Value> {
         .unwrap_or_default()
         .lines()
         .filter(|l| !l.trim().is_empty())
-        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{}: not JSON: {e}: {l}", path.display())))
+        .map(|l| {
+            serde_json::from_str(l)
+                .unwrap_or_else(|e| panic!("{}: not JSON: {e}: {l}", path.display()))
+        })
         .collect()
 }
 
@@ -83,8 +99,9 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
     // status subscribers of the test's own node created and dropped.
     ipc::init_logging();
     let node = ipc::create_node("omm-test-monitors", &iso.iox_config()).unwrap();
-    let ch = Channel::<ControllerStatus>::open(&node, &status_service(&iso.robot), qos::MAX_PUBLISHERS)
-        .unwrap();
+    let ch =
+        Channel::<ControllerStatus>::open(&node, &status_service(&iso.robot), qos::MAX_PUBLISHERS)
+            .unwrap();
     let mut once_ok = 0;
     for i in 0..6 {
         {
@@ -97,7 +114,11 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
         let mut c = iso.command("omm");
         c.args(["monitor", "--once", "--robot", &iso.robot]);
         let o = c.output().unwrap();
-        assert!(o.status.success(), "omm monitor --once #{i}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "omm monitor --once #{i}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let line = String::from_utf8_lossy(&o.stdout);
         let v: serde_json::Value = serde_json::from_str(line.trim()).expect("one JSON object");
         assert_eq!(v["robot"], iso.robot.as_str());
@@ -107,37 +128,66 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
     let st = run.wait(Duration::from_secs(60));
     assert!(st.success(), "omm run failed:\n{}", run.output());
     let st = stop(&mut mon);
-    assert!(st.success(), "{}", std::fs::read_to_string(&err).unwrap_or_default());
+    assert!(
+        st.success(),
+        "{}",
+        std::fs::read_to_string(&err).unwrap_or_default()
+    );
 
     // The samples: ControllerStatus's field names, cycles rise, seq +1 per sample.
     let s = samples(&jsonl);
     assert!(s.len() >= 10, "only {} samples in 8 s", s.len());
-    for k in ["cycles", "mode", "hold_reason", "error", "overruns", "faults", "seq_gaps", "rho_hat", "w_norm"] {
+    for k in [
+        "cycles",
+        "mode",
+        "hold_reason",
+        "error",
+        "overruns",
+        "faults",
+        "seq_gaps",
+        "rho_hat",
+        "w_norm",
+    ] {
         assert!(s[0].get(k).is_some(), "field {k} missing: {}", s[0]);
     }
     let cycles: Vec<u64> = s.iter().map(|v| v["cycles"].as_u64().unwrap()).collect();
-    assert!(cycles.windows(2).all(|w| w[1] >= w[0]), "cycles never go down: {cycles:?}");
+    assert!(
+        cycles.windows(2).all(|w| w[1] >= w[0]),
+        "cycles never go down: {cycles:?}"
+    );
     assert!(cycles.last() > cycles.first(), "cycles rise: {cycles:?}");
     let seqs: Vec<u64> = s.iter().map(|v| v["seq"].as_u64().unwrap()).collect();
-    assert!(seqs.windows(2).all(|w| w[1] > w[0]), "seq rises per sample: {seqs:?}");
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "seq rises per sample: {seqs:?}"
+    );
     assert!(s.iter().any(|v| v["mode"] == MODE_RUN), "the robot ran");
     // Rate: at the default 10 Hz, far fewer samples than loop cycles (the
     // loop does not publish each cycle), yet a steady stream.
     let span = cycles.last().unwrap() - cycles.first().unwrap();
     let per_sample = span as f64 / (s.len() - 1) as f64;
-    assert!(per_sample > 20.0 && per_sample < 1000.0, "{per_sample} cycles per sample (10 Hz at 1 kHz is 100)");
+    assert!(
+        per_sample > 20.0 && per_sample < 1000.0,
+        "{per_sample} cycles per sample (10 Hz at 1 kHz is 100)"
+    );
 
     // Zero loop allocations in both processes.
     let ctl = read_json(&out.join("controller").join("summary.json"));
     let alloc = &ctl["loop_allocations"];
     assert_eq!(alloc["counting_active"], true, "{alloc}");
     assert!(alloc["armed_cycles"].as_u64().unwrap() > 1000, "{alloc}");
-    assert_eq!(alloc["count"], 0, "controller loop allocations with monitors coming and going: {alloc}");
+    assert_eq!(
+        alloc["count"], 0,
+        "controller loop allocations with monitors coming and going: {alloc}"
+    );
     let plant = read_json(&out.join("plant").join("summary.json"));
     let pa = &plant["loop_allocations"];
     // The plant outlives the controller: at most the one allocation of iceoryx2
     // 0.9.3 when its peer's port goes away (docs/timing.md); none from monitors.
-    assert!(pa["count"].as_u64().unwrap() <= 1, "plant loop allocations: {pa}");
+    assert!(
+        pa["count"].as_u64().unwrap() <= 1,
+        "plant loop allocations: {pa}"
+    );
 }
 
 #[test]
@@ -147,29 +197,52 @@ fn a_monitor_started_before_the_robot_sees_it_come_stop_and_restart() {
     let _ = bin_path("omm");
     let (mut mon, jsonl, err) = monitor_json(&iso, &out, "life", &["--wait", "0"]);
     std::thread::sleep(Duration::from_millis(500));
-    assert!(mon.try_wait().unwrap().is_none(), "the monitor waits for the robot");
+    assert!(
+        mon.try_wait().unwrap().is_none(),
+        "the monitor waits for the robot"
+    );
 
     let mut run = omm_run(&iso, &out.join("a"), 2.0);
     wait_until("samples of the first run", || !samples(&jsonl).is_empty());
-    assert!(run.wait(Duration::from_secs(60)).success(), "{}", run.output());
+    assert!(
+        run.wait(Duration::from_secs(60)).success(),
+        "{}",
+        run.output()
+    );
     wait_until("the monitor says the robot stopped", || {
-        std::fs::read_to_string(&err).unwrap_or_default().contains("stopped")
+        std::fs::read_to_string(&err)
+            .unwrap_or_default()
+            .contains("stopped")
     });
-    assert!(mon.try_wait().unwrap().is_none(), "the monitor outlives the robot");
+    assert!(
+        mon.try_wait().unwrap().is_none(),
+        "the monitor outlives the robot"
+    );
     let first = samples(&jsonl);
     let last_first = first.last().unwrap().clone();
-    assert_eq!(last_first["mode"], MODE_HOLD, "the last sample of a run is the final Hold");
+    assert_eq!(
+        last_first["mode"], MODE_HOLD,
+        "the last sample of a run is the final Hold"
+    );
 
     let mut run2 = omm_run(&iso, &out.join("b"), 2.0);
     wait_until("the monitor sees the restart", || {
-        std::fs::read_to_string(&err).unwrap_or_default().contains("restarted")
+        std::fs::read_to_string(&err)
+            .unwrap_or_default()
+            .contains("restarted")
     });
-    assert!(run2.wait(Duration::from_secs(60)).success(), "{}", run2.output());
+    assert!(
+        run2.wait(Duration::from_secs(60)).success(),
+        "{}",
+        run2.output()
+    );
     let all = samples(&jsonl);
     assert!(all.len() > first.len(), "samples of the second run arrive");
     let after = &all[first.len()..];
     assert!(
-        after.iter().any(|v| v["cycles"].as_u64() < last_first["cycles"].as_u64()),
+        after
+            .iter()
+            .any(|v| v["cycles"].as_u64() < last_first["cycles"].as_u64()),
         "the second run counts its cycles from 0"
     );
     assert!(stop(&mut mon).success());
@@ -178,7 +251,10 @@ fn a_monitor_started_before_the_robot_sees_it_come_stop_and_restart() {
 #[test]
 fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
     assert!(
-        Command::new("tmux").arg("-V").output().is_ok_and(|o| o.status.success()),
+        Command::new("tmux")
+            .arg("-V")
+            .output()
+            .is_ok_and(|o| o.status.success()),
         "tmux is needed for this test (.ci/run installs it: apt-get install tmux)"
     );
     let iso = Isolation::new("mon-tui");
@@ -194,7 +270,17 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
         iso.robot
     );
     let st = Command::new("tmux")
-        .args(["new-session", "-d", "-s", &session, "-x", "150", "-y", "45", &cmd])
+        .args([
+            "new-session",
+            "-d",
+            "-s",
+            &session,
+            "-x",
+            "150",
+            "-y",
+            "45",
+            &cmd,
+        ])
         .status()
         .unwrap();
     assert!(st.success(), "tmux new-session");
@@ -214,11 +300,22 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
         }
         std::thread::sleep(Duration::from_millis(200));
     }
-    assert!(screen.contains(&iso.robot), "the robot's name on screen:\n{screen}");
+    assert!(
+        screen.contains(&iso.robot),
+        "the robot's name on screen:\n{screen}"
+    );
     assert!(screen.contains(" RUN "), "the mode on screen:\n{screen}");
-    assert!(screen.contains("cycles") && screen.contains("tracking error"), "{screen}");
-    assert!(screen.contains("● simulated") && screen.contains("○ e-stop"), "the plant's status bits:\n{screen}");
-    let _ = Command::new("tmux").args(["send-keys", "-t", &session, "q"]).status();
+    assert!(
+        screen.contains("cycles") && screen.contains("tracking error"),
+        "{screen}"
+    );
+    assert!(
+        screen.contains("● simulated") && screen.contains("○ e-stop"),
+        "the plant's status bits:\n{screen}"
+    );
+    let _ = Command::new("tmux")
+        .args(["send-keys", "-t", &session, "q"])
+        .status();
     let t0 = Instant::now();
     let mut gone = false;
     while t0.elapsed() < SOON {
@@ -233,10 +330,16 @@ fn the_tui_in_tmux_shows_the_robot_and_its_mode_and_quits_on_q() {
         std::thread::sleep(Duration::from_millis(100));
     }
     if !gone {
-        let _ = Command::new("tmux").args(["kill-session", "-t", &session]).status();
+        let _ = Command::new("tmux")
+            .args(["kill-session", "-t", &session])
+            .status();
     }
     assert!(gone, "q quits the TUI");
-    assert!(run.wait(Duration::from_secs(60)).success(), "{}", run.output());
+    assert!(
+        run.wait(Duration::from_secs(60)).success(),
+        "{}",
+        run.output()
+    );
 }
 
 #[test]
@@ -254,15 +357,41 @@ fn a_state_subscriber_costs_the_plant_a_bounded_one_off_per_attach_never_per_cyc
     let attaches = 3;
     for i in 0..attaches {
         let mut c = iso.command("omm");
-        c.args(["monitor", "--json", "--state", "--duration", "1", "--robot", &iso.robot]);
+        c.args([
+            "monitor",
+            "--json",
+            "--state",
+            "--duration",
+            "1",
+            "--robot",
+            &iso.robot,
+        ]);
         let o = c.output().unwrap();
-        assert!(o.status.success(), "monitor #{i}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "monitor #{i}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
     }
-    assert!(run.wait(Duration::from_secs(60)).success(), "{}", run.output());
+    assert!(
+        run.wait(Duration::from_secs(60)).success(),
+        "{}",
+        run.output()
+    );
     let ctl = read_json(&out.join("controller").join("summary.json"));
-    assert_eq!(ctl["loop_allocations"]["count"], 0, "{}", ctl["loop_allocations"]);
+    assert_eq!(
+        ctl["loop_allocations"]["count"], 0,
+        "{}",
+        ctl["loop_allocations"]
+    );
     let plant = read_json(&out.join("plant").join("summary.json"));
     let n = plant["loop_allocations"]["count"].as_u64().unwrap();
-    assert!(n > 0, "the state subscribers made the plant's publisher set connections up");
-    assert!(n <= 150 * attaches + 1, "{n} allocations for {attaches} attaches: more than a one-off each");
+    assert!(
+        n > 0,
+        "the state subscribers made the plant's publisher set connections up"
+    );
+    assert!(
+        n <= 150 * attaches + 1,
+        "{n} allocations for {attaches} attaches: more than a one-off each"
+    );
 }

@@ -115,18 +115,24 @@ fn run(cli: &Cli) -> Result<(), String> {
         ipc::set_domain(d).map_err(|e| format!("command line --domain: {e}"))?;
     }
     for r in &cli.robot {
-        omm_shared::abi::validate_robot_name(r).map_err(|e| format!("command line --robot: {e}"))?;
+        omm_shared::abi::validate_robot_name(r)
+            .map_err(|e| format!("command line --robot: {e}"))?;
     }
     check_range("--rate", cli.rate, 0.1, 1000.0, "Hz")?;
     check_range("--state-rate", cli.state_rate, 0.0, 100.0, "Hz")?;
-    if cli.import && (cli.allow_inbound_trajectory || !cli.robot.is_empty() || cli.state_rate > 0.0) {
-        return Err("--allow-inbound-trajectory, --robot and --state-rate belong to --export".into());
+    if cli.import && (cli.allow_inbound_trajectory || !cli.robot.is_empty() || cli.state_rate > 0.0)
+    {
+        return Err(
+            "--allow-inbound-trajectory, --robot and --state-rate belong to --export".into(),
+        );
     }
     if cli.export && cli.forward_trajectory {
         return Err("--forward-trajectory belongs to --import".into());
     }
     if cli.listen.is_empty() && cli.connect.is_empty() {
-        return Err("give at least one --listen or --connect endpoint (multicast scouting is off)".into());
+        return Err(
+            "give at least one --listen or --connect endpoint (multicast scouting is off)".into(),
+        );
     }
     ipc::init_logging();
     omm_shared::rt::install_stop_handler()?;
@@ -163,9 +169,9 @@ fn open_zenoh(listen: &[String], connect: &[String]) -> Result<zenoh::Session, S
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     set(&mut c, "listen/endpoints", list(listen))?;
     set(&mut c, "connect/endpoints", list(connect))?;
-    zenoh::open(c)
-        .wait()
-        .map_err(|e| format!("cannot open the Zenoh session (listen {listen:?}, connect {connect:?}): {e}"))
+    zenoh::open(c).wait().map_err(|e| {
+        format!("cannot open the Zenoh session (listen {listen:?}, connect {connect:?}): {e}")
+    })
 }
 
 /// Reads a fixed-layout ABI sample from bytes of exactly its size.
@@ -212,7 +218,8 @@ fn export(
     cfg: &ipc::IoxConfig,
 ) -> Result<(), String> {
     let period = Duration::from_secs_f64(1.0 / cli.rate);
-    let state_period = (cli.state_rate > 0.0).then(|| Duration::from_secs_f64(1.0 / cli.state_rate));
+    let state_period =
+        (cli.state_rate > 0.0).then(|| Duration::from_secs_f64(1.0 / cli.state_rate));
     let mut robots: BTreeMap<String, Exported> = BTreeMap::new();
     let mut next_find = Instant::now();
     let (mut sent, mut next_report) = (0u64, Instant::now() + Duration::from_secs(10));
@@ -229,7 +236,13 @@ fn export(
                 if robots.contains_key(&r) {
                     continue;
                 }
-                match open_export(&r, node, session, state_period.is_some(), cli.allow_inbound_trajectory) {
+                match open_export(
+                    &r,
+                    node,
+                    session,
+                    state_period.is_some(),
+                    cli.allow_inbound_trajectory,
+                ) {
                     Ok(x) => {
                         let state = if state_period.is_some() {
                             format!(" and omm/{r}/state at {} Hz", cli.state_rate)
@@ -296,17 +309,21 @@ fn open_export(
     inbound: bool,
 ) -> Result<Exported, String> {
     let e = |e: IpcError| e.to_string();
-    let status_ch = Channel::<ControllerStatus>::open(node, &status_service(robot), qos::MAX_PUBLISHERS).map_err(e)?;
+    let status_ch =
+        Channel::<ControllerStatus>::open(node, &status_service(robot), qos::MAX_PUBLISHERS)
+            .map_err(e)?;
     let status = status_ch.receiver().map_err(e)?;
     let state = if with_state {
-        let ch = Channel::<PlantState>::open(node, &state_service(robot), qos::MAX_PUBLISHERS).map_err(e)?;
+        let ch = Channel::<PlantState>::open(node, &state_service(robot), qos::MAX_PUBLISHERS)
+            .map_err(e)?;
         let rx = ch.receiver().map_err(e)?;
         Some((ch, rx))
     } else {
         None
     };
     let inbound = if inbound {
-        let ch = Channel::<Trajectory>::open_trajectory(node, &trajectory_service(robot)).map_err(e)?;
+        let ch =
+            Channel::<Trajectory>::open_trajectory(node, &trajectory_service(robot)).map_err(e)?;
         let tx = ch.sender().map_err(e)?;
         let sub = session
             .declare_subscriber(trajectory_service(robot))
@@ -336,7 +353,10 @@ fn type_matches(sample: &zenoh::sample::Sample, type_name: &str) -> bool {
 
 /// The robot name of a key `omm/<robot>/<topic>`.
 fn robot_of<'a>(key: &'a str, topic: &str) -> Option<&'a str> {
-    let r = key.strip_prefix("omm/")?.strip_suffix(topic)?.strip_suffix('/')?;
+    let r = key
+        .strip_prefix("omm/")?
+        .strip_suffix(topic)?
+        .strip_suffix('/')?;
     omm_shared::abi::validate_robot_name(r).ok().map(|_| r)
 }
 
@@ -350,31 +370,49 @@ struct Imported {
 
 fn import(cli: &Cli, session: &zenoh::Session, node: &Node<Ipc>) -> Result<(), String> {
     let zerr = |e: zenoh::Error| format!("zenoh subscriber: {e}");
-    let status_sub = session.declare_subscriber("omm/*/status").wait().map_err(zerr)?;
-    let state_sub = session.declare_subscriber("omm/*/state").wait().map_err(zerr)?;
+    let status_sub = session
+        .declare_subscriber("omm/*/status")
+        .wait()
+        .map_err(zerr)?;
+    let state_sub = session
+        .declare_subscriber("omm/*/state")
+        .wait()
+        .map_err(zerr)?;
     let mut robots: BTreeMap<String, Imported> = BTreeMap::new();
     let mut got = 0u64;
     while !omm_shared::rt::stop_requested() {
         while let Ok(Some(sample)) = status_sub.recv_timeout(Duration::from_millis(10)) {
             let key = sample.key_expr().as_str().to_string();
-            let Some(r) = robot_of(&key, "status") else { continue };
+            let Some(r) = robot_of(&key, "status") else {
+                continue;
+            };
             if !type_matches(&sample, ControllerStatus::TYPE_NAME) {
                 continue;
             }
-            let Some(s) = from_bytes::<ControllerStatus>(&sample.payload().to_bytes()) else { continue };
-            let Some(x) = imported(&mut robots, r, node, cli.forward_trajectory) else { continue };
+            let Some(s) = from_bytes::<ControllerStatus>(&sample.payload().to_bytes()) else {
+                continue;
+            };
+            let Some(x) = imported(&mut robots, r, node, cli.forward_trajectory) else {
+                continue;
+            };
             if x.status.send(&s).is_ok() {
                 got += 1;
             }
         }
         while let Ok(Some(sample)) = state_sub.try_recv() {
             let key = sample.key_expr().as_str().to_string();
-            let Some(r) = robot_of(&key, "state") else { continue };
+            let Some(r) = robot_of(&key, "state") else {
+                continue;
+            };
             if !type_matches(&sample, PlantState::TYPE_NAME) {
                 continue;
             }
-            let Some(s) = from_bytes::<PlantState>(&sample.payload().to_bytes()) else { continue };
-            let Some(x) = imported(&mut robots, r, node, cli.forward_trajectory) else { continue };
+            let Some(s) = from_bytes::<PlantState>(&sample.payload().to_bytes()) else {
+                continue;
+            };
+            let Some(x) = imported(&mut robots, r, node, cli.forward_trajectory) else {
+                continue;
+            };
             if x.state.is_none() {
                 match Channel::<PlantState>::open(node, &state_service(r), qos::MAX_PUBLISHERS)
                     .and_then(|ch| ch.sender().map(|tx| (ch, tx)))
@@ -411,7 +449,11 @@ fn imported<'a>(
 ) -> Option<&'a mut Imported> {
     if !robots.contains_key(robot) {
         let opened = (|| {
-            let ch = Channel::<ControllerStatus>::open(node, &status_service(robot), qos::MAX_PUBLISHERS)?;
+            let ch = Channel::<ControllerStatus>::open(
+                node,
+                &status_service(robot),
+                qos::MAX_PUBLISHERS,
+            )?;
             let tx = ch.sender()?;
             let trajectory = if forward_trajectory {
                 let tch = Channel::<Trajectory>::open_trajectory(node, &trajectory_service(robot))?;
@@ -455,6 +497,10 @@ mod tests {
         s.error[2] = 1.5;
         let b = as_bytes(&s).to_vec();
         assert_eq!(from_bytes::<ControllerStatus>(&b), Some(s));
-        assert_eq!(from_bytes::<ControllerStatus>(&b[1..]), None, "wrong size refused");
+        assert_eq!(
+            from_bytes::<ControllerStatus>(&b[1..]),
+            None,
+            "wrong size refused"
+        );
     }
 }

@@ -44,12 +44,24 @@ fn status_crosses_from_domain_a_to_b_and_nothing_gets_back_in() {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
 
     let mut run = Cmd::new(&omm);
-    run.args(["run", "--mode", "paced", "--duration", "12", "--domain", &a, "--robot", &robot])
-        .arg("--out")
-        .arg(out.join("run"));
+    run.args([
+        "run",
+        "--mode",
+        "paced",
+        "--duration",
+        "12",
+        "--domain",
+        &a,
+        "--robot",
+        &robot,
+    ])
+    .arg("--out")
+    .arg(out.join("run"));
     let mut run = Spawned::start("omm run", run, out.join("run.log"));
     let mut exp = Cmd::new(tunnel);
-    exp.args(["--export", "--domain", &a, "--robot", &robot, "--listen", &endpoint]);
+    exp.args([
+        "--export", "--domain", &a, "--robot", &robot, "--listen", &endpoint,
+    ]);
     let _exp = Spawned::start("tunnel export", exp, out.join("export.log"));
     let mut imp = Cmd::new(tunnel);
     imp.args(["--import", "--domain", &b, "--connect", &endpoint]);
@@ -57,31 +69,79 @@ fn status_crosses_from_domain_a_to_b_and_nothing_gets_back_in() {
 
     // omm monitor in domain B sees A's status.
     let mut mon = Cmd::new(&omm);
-    mon.args(["monitor", "--json", "--domain", &b, "--robot", &robot, "--wait", "40", "--duration", "4"]);
+    mon.args([
+        "monitor",
+        "--json",
+        "--domain",
+        &b,
+        "--robot",
+        &robot,
+        "--wait",
+        "40",
+        "--duration",
+        "4",
+    ]);
     let o = mon.output().unwrap();
-    assert!(o.status.success(), "omm monitor --domain B: {}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        o.status.success(),
+        "omm monitor --domain B: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     let samples: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
         .lines()
         .map(|l| serde_json::from_str(l).expect("JSON"))
         .collect();
-    assert!(samples.len() >= 3, "only {} samples crossed: {samples:?}", samples.len());
-    let cycles: Vec<u64> = samples.iter().map(|v| v["cycles"].as_u64().unwrap()).collect();
-    assert!(cycles.last() > cycles.first(), "A's cycles rise as seen from B: {cycles:?}");
+    assert!(
+        samples.len() >= 3,
+        "only {} samples crossed: {samples:?}",
+        samples.len()
+    );
+    let cycles: Vec<u64> = samples
+        .iter()
+        .map(|v| v["cycles"].as_u64().unwrap())
+        .collect();
+    assert!(
+        cycles.last() > cycles.first(),
+        "A's cycles rise as seen from B: {cycles:?}"
+    );
 
     // Domain A, seen by the test: commands and states of the robot.
     ipc::init_logging();
     let node_a = ipc::create_node("omm-test-a", &domain_config(&a)).unwrap();
-    let cmd_a = Channel::<Command>::open(&node_a, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS).unwrap();
-    let state_a = Channel::<PlantState>::open(&node_a, &state_service(&robot), qos::MAX_PUBLISHERS).unwrap();
-    let status_a = Channel::<ControllerStatus>::open(&node_a, &status_service(&robot), qos::MAX_PUBLISHERS).unwrap();
-    let (cmd_rx, state_rx, status_rx) = (cmd_a.receiver().unwrap(), state_a.receiver().unwrap(), status_a.receiver().unwrap());
+    let cmd_a = Channel::<Command>::open(
+        &node_a,
+        &command_service(&robot),
+        qos::COMMAND_MAX_PUBLISHERS,
+    )
+    .unwrap();
+    let state_a =
+        Channel::<PlantState>::open(&node_a, &state_service(&robot), qos::MAX_PUBLISHERS).unwrap();
+    let status_a =
+        Channel::<ControllerStatus>::open(&node_a, &status_service(&robot), qos::MAX_PUBLISHERS)
+            .unwrap();
+    let (cmd_rx, state_rx, status_rx) = (
+        cmd_a.receiver().unwrap(),
+        state_a.receiver().unwrap(),
+        status_a.receiver().unwrap(),
+    );
 
     // Domain B: someone publishes a command, a state and a trajectory for the robot.
     let node_b = ipc::create_node("omm-test-b", &domain_config(&b)).unwrap();
-    let cmd_b = Channel::<Command>::open(&node_b, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS).unwrap();
-    let state_b = Channel::<PlantState>::open(&node_b, &state_service(&robot), qos::MAX_PUBLISHERS).unwrap();
-    let traj_b = Channel::<Trajectory>::open_trajectory(&node_b, &trajectory_service(&robot)).unwrap();
-    let (cmd_tx, state_tx, traj_tx) = (cmd_b.sender().unwrap(), state_b.sender().unwrap(), traj_b.sender().unwrap());
+    let cmd_b = Channel::<Command>::open(
+        &node_b,
+        &command_service(&robot),
+        qos::COMMAND_MAX_PUBLISHERS,
+    )
+    .unwrap();
+    let state_b =
+        Channel::<PlantState>::open(&node_b, &state_service(&robot), qos::MAX_PUBLISHERS).unwrap();
+    let traj_b =
+        Channel::<Trajectory>::open_trajectory(&node_b, &trajectory_service(&robot)).unwrap();
+    let (cmd_tx, state_tx, traj_tx) = (
+        cmd_b.sender().unwrap(),
+        state_b.sender().unwrap(),
+        traj_b.sender().unwrap(),
+    );
     let (mut cmds_a, mut states_a, mut statuses_a) = (0u64, 0u64, 0u64);
     let mut last_status = None;
     let t0 = Instant::now();
@@ -104,11 +164,17 @@ fn status_crosses_from_domain_a_to_b_and_nothing_gets_back_in() {
         traj_tx.send(&t).unwrap();
         if let Some(c) = cmd_rx.newest() {
             cmds_a += 1;
-            assert!(c.seq < MARK, "a command from domain B reached domain A: {c:?}");
+            assert!(
+                c.seq < MARK,
+                "a command from domain B reached domain A: {c:?}"
+            );
         }
         if let Some(s) = state_rx.newest() {
             states_a += 1;
-            assert!(s.seq < MARK, "a state from domain B reached domain A: {s:?}");
+            assert!(
+                s.seq < MARK,
+                "a state from domain B reached domain A: {s:?}"
+            );
         }
         if let Some(s) = status_rx.newest() {
             statuses_a += 1;
@@ -117,12 +183,19 @@ fn status_crosses_from_domain_a_to_b_and_nothing_gets_back_in() {
         std::thread::sleep(Duration::from_millis(10));
     }
     // Domain A was alive all along (so "nothing arrived" is not a dead domain).
-    assert!(cmds_a > 10 && states_a > 10 && statuses_a > 5, "{cmds_a} {states_a} {statuses_a}");
+    assert!(
+        cmds_a > 10 && states_a > 10 && statuses_a > 5,
+        "{cmds_a} {states_a} {statuses_a}"
+    );
     let s = last_status.unwrap();
     // A received trajectory would have been refused (the controller follows
     // the scenario) and counted: none arrived.
     assert_eq!(s.traj_accepted, 0, "{s:?}");
-    assert_eq!(s.traj_refused.iter().sum::<u64>(), 0, "a trajectory from B reached A: {s:?}");
+    assert_eq!(
+        s.traj_refused.iter().sum::<u64>(),
+        0,
+        "a trajectory from B reached A: {s:?}"
+    );
     let st = run.wait(GIVE_UP);
     assert!(st.success(), "omm run:\n{}", run.output());
 }
