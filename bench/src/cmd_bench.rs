@@ -956,6 +956,8 @@ struct Session<'a> {
     idx: usize,
     total: usize,
     cyclictest_broken: bool,
+    /// "windows done / left" on a terminal (None: plain lines only).
+    progress: Option<indicatif::ProgressBar>,
 }
 
 impl<'a> Session<'a> {
@@ -968,6 +970,18 @@ impl<'a> Session<'a> {
             idx: 0,
             total,
             cyclictest_broken: false,
+            progress: omm_bench::progress::line(
+                total as u64,
+                "{bar:24} {pos}/{len} windows done, {msg}",
+            ),
+        }
+    }
+
+    /// A result line: above the progress line on a terminal, plain otherwise.
+    fn say(&self, line: String) {
+        match &self.progress {
+            Some(pb) => pb.println(line),
+            None => println!("{line}"),
         }
     }
 
@@ -1025,10 +1039,28 @@ impl<'a> Session<'a> {
             Win::Tracking { .. } => self.plan.tracking_duration,
             _ => self.plan.window,
         };
-        print!("[{idx}/{}] {} ({seconds:.1} s) … ", self.total, w.slug());
-        use std::io::Write;
-        let _ = std::io::stdout().flush();
-        match self.plan.run_window(w, &wdir, &robot) {
+        let head = format!("[{idx}/{}] {} ({seconds:.1} s) … ", self.total, w.slug());
+        if let Some(pb) = &self.progress {
+            pb.set_position(idx as u64 - 1);
+            pb.set_message(format!("{} left; now {}", self.total + 1 - idx, w.slug()));
+        } else {
+            print!("{head}");
+            use std::io::Write;
+            let _ = std::io::stdout().flush();
+        }
+        let head = if self.progress.is_some() {
+            head
+        } else {
+            String::new()
+        };
+        let result = self.plan.run_window(w, &wdir, &robot);
+        if let Some(pb) = &self.progress {
+            pb.set_position(idx as u64);
+            if idx == self.total {
+                omm_bench::progress::finish(self.progress.take());
+            }
+        }
+        match result {
             Ok(hs) => {
                 let mut parts = Vec::new();
                 for (k, h) in hs {
@@ -1050,11 +1082,11 @@ impl<'a> Session<'a> {
                         ));
                     }
                 }
-                println!("{}", parts.join("; "));
+                self.say(format!("{head}{}", parts.join("; ")));
                 true
             }
             Err(e) => {
-                println!("FAILED");
+                self.say(format!("{head}FAILED"));
                 eprintln!("omm bench: window {idx} ({}): {e}", w.slug());
                 if matches!(w, Win::Cyclictest { .. }) {
                     // A baseline tool that cannot run here (e.g. not

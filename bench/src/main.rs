@@ -16,9 +16,11 @@ mod cmd_bench;
 mod cmd_model;
 mod cmd_record;
 mod cmd_replay;
+mod cmd_monitor;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;
+mod cmd_tunnel;
 
 /// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
 #[derive(Debug, Parser)]
@@ -46,6 +48,10 @@ enum Command {
     Replay(cmd_replay::Args),
     /// Command a running omm-controller --reference trajectory: send a waypoint file (CSV or TOML).
     Trajectory(cmd_trajectory::Args),
+    /// Watch a running robot live: TUI, or --json lines, or --once (omm/<robot>/status).
+    Monitor(cmd_monitor::Args),
+    /// Relay telemetry between iceoryx2 domains/hosts over Zenoh (runs omm-tunnel; see docs/monitor.md).
+    Tunnel(cmd_tunnel::Args),
 }
 
 fn main() -> Result<ExitCode, CliError> {
@@ -62,5 +68,7 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Trajectory(args) => cmd_trajectory::run(args),
         Command::Record(args) => cmd_record::run(args),
         Command::Replay(args) => cmd_replay::run(args),
+        Command::Monitor(args) => cmd_monitor::run(args),
+        Command::Tunnel(args) => cmd_tunnel::run(args),
     }
 }

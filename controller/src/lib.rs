@@ -10,6 +10,7 @@
 //! * [`safety`]: the Run/Hold state machine of `docs/safety.md`.
 //! * [`runtime`]: the real-time loop (realtime and lockstep), with the clock
 //!   and IPC behind traits.
+//! * [`telemetry`]: the status snapshot slot and the thread that publishes it.
 //! * [`trajectory`]: the follower of received `omm::Trajectory.v1` messages.
 //! * [`recorder`]: the flight recorder (ring files → `record.mcap`).
 //! * [`replay`]: re-running the law over a record, command by command.
@@ -26,6 +27,7 @@ pub mod riccati;
 pub mod runtime;
 pub mod safety;
 pub mod tde;
+pub mod telemetry;
 pub mod trajectory;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};
