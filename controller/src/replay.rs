@@ -213,7 +213,8 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,
-        status_every: cfg.status_every,
+        // As omm-controller: a status snapshot every cycle (not part of the comparison).
+        status_every: 1,
         max_periods: None,
         alloc_warmup_cycles: u64::MAX,
         log_every: cfg.log.every,
