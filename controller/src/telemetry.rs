@@ -77,7 +77,7 @@ impl StatusSlot {
     pub fn read(&self) -> (u64, ControllerStatus) {
         loop {
             let v1 = self.version.load(Ordering::Acquire);
-            if v1 % 2 == 1 {
+            if v1 & 1 == 1 {
                 std::hint::spin_loop();
                 continue;
             }
@@ -209,7 +209,7 @@ mod tests {
         slot.write(&s);
         let (v1, r) = slot.read();
         assert_eq!(r, s);
-        assert!(v1 > 0 && v1 % 2 == 0);
+        assert!(v1 > 0 && v1 & 1 == 0);
         s.cycles = 8;
         slot.write(&s);
         let (v2, r) = slot.read();

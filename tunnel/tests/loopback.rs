@@ -6,7 +6,7 @@
 //!
 //! Behaviour only: the durations are bounds after which the test gives up.
 
-use iceoryx2::prelude::FileName;
+use iceoryx2::prelude::{FileName, SemanticString};
 use omm_shared::abi::{
     command_service, qos, state_service, status_service, trajectory_service, Command,
     ControllerStatus, PlantState, Trajectory,
