@@ -195,6 +195,10 @@ fn put<T: Copy>(session: &zenoh::Session, key: &str, type_name: &str, v: &T) -> 
         .is_ok()
 }
 
+/// A Zenoh subscriber with its default FIFO handler.
+type ZenohSub =
+    zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>;
+
 /// The robot side's relay of one robot.
 struct Exported {
     _status_ch: Channel<ControllerStatus>,
@@ -204,11 +208,7 @@ struct Exported {
     last_status_cycles: u64,
     last_state_seq: u64,
     next_state: Instant,
-    inbound: Option<(
-        Channel<Trajectory>,
-        Sender<Trajectory>,
-        zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
-    )>,
+    inbound: Option<(Channel<Trajectory>, Sender<Trajectory>, ZenohSub)>,
 }
 
 fn export(
