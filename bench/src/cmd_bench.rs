@@ -748,7 +748,7 @@ impl Plan {
         let plant = procs::sibling("omm-plant");
         let controller = procs::sibling("omm-controller");
         if plant.is_none() || controller.is_none() {
-            notes.push("omm's wake-up and round-trip windows skipped: `omm-plant`/`omm-controller` not found next to `omm` (build them with `cargo build --release --workspace`)".into());
+            notes.push("omm's wake-up and round-trip windows skipped: `omm-plant`/`omm-controller` not found next to `omm` (build them with `cargo build --release`)".into());
         }
         let pingpong = procs::sibling("omm-pingpong");
         if pingpong.is_none() {

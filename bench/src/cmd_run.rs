@@ -147,7 +147,7 @@ fn sibling_binary(name: &str) -> Result<PathBuf, CliError> {
     procs::sibling(name).ok_or_else(|| {
         let me = std::env::current_exe().unwrap_or_else(|_| PathBuf::from("omm"));
         CliError::msg(format!(
-            "{name} not found next to {}; run `cargo build --release --workspace`",
+            "{name} not found next to {}; run `cargo build --release`",
             me.display(),
         ))
     })

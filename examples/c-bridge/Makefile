@@ -1,5 +1,5 @@
 # The example bridges on libomm_bridge. Build the library first:
-#   cargo build --release --workspace      (or: -p omm-bridge-capi)
+#   cargo build --release      (or: -p omm-bridge-capi)
 #   make -C examples/c-bridge
 #
 # omm-c-bridge   (bridge.c, the runtime API) links the shared library
@@ -36,7 +36,7 @@ $(HERE)/omm-cpp-bridge: $(HERE)/cpp_bridge.cpp $(HERE)/model.o $(INCDIR)/omm_bri
 	  $(LIBDIR)/libomm_bridge.a $(STATIC_LIBS)
 
 $(LIBDIR)/libomm_bridge.so $(LIBDIR)/libomm_bridge.a:
-	@echo "$@ is missing: run 'cargo build --release --workspace' (or -p omm-bridge-capi) first" >&2
+	@echo "$@ is missing: run 'cargo build --release' (or -p omm-bridge-capi) first" >&2
 	@false
 
 clean:

@@ -7,7 +7,7 @@
  * histogram. This file supplies only the device: four callbacks over the
  * stand-in model of model.h. Replace their bodies with your drivers.
  *
- *   make -C examples/c-bridge        (after cargo build --release --workspace)
+ *   make -C examples/c-bridge        (after cargo build --release)
  *   examples/c-bridge/omm-c-bridge --robot R --mode lockstep|paced|realtime
  *       [--duration S] [--out DIR] [--priority P] [--cpu N] [--deadline-us U]
  *       [--lockstep-timeout S]

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Installs libomm_bridge after `cargo build --release -p omm-bridge-capi`
-# (or --workspace):
+# (or `cargo build --release`, which builds it too):
 #
 #   plant/capi/install.sh [PREFIX]        (default /usr/local)
 #

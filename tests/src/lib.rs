@@ -48,7 +48,7 @@ pub fn bin_path(name: &str) -> PathBuf {
     let p = dir.join(name);
     assert!(
         p.is_file(),
-        "{} not found; run `cargo build --release --workspace`",
+        "{} not found; run `cargo build --release`",
         p.display()
     );
     p
