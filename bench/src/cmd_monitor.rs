@@ -16,10 +16,11 @@
 //! * `--once`: the first sample, then exit (0; 1 if none within `--wait`).
 
 use crate::cli::CliError;
+use omm_bench::holds::hold_reason_text;
 use omm_shared::abi::{
-    hold_reason_text, qos, state_service, status_service, ControllerStatus, PlantState,
-    CONTROLLER_AHC, CONTROLLER_CTC, CONTROLLER_TDE, MODE_RUN, REFERENCE_TRAJECTORY,
-    STATUS_ACTUATOR_FAULT, STATUS_ESTOP, STATUS_SAFE_STATE, STATUS_SIMULATED,
+    qos, state_service, status_service, ControllerStatus, PlantState, CONTROLLER_AHC,
+    CONTROLLER_CTC, CONTROLLER_TDE, MODE_RUN, REFERENCE_TRAJECTORY, STATUS_ACTUATOR_FAULT,
+    STATUS_ESTOP, STATUS_SAFE_STATE, STATUS_SIMULATED,
 };
 use omm_shared::ipc::{self, Channel, Ipc, Node, Receiver};
 use std::collections::VecDeque;

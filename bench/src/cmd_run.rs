@@ -113,7 +113,7 @@ impl Progress {
                 if s.mode == omm_shared::abi::MODE_RUN {
                     "RUN".to_string()
                 } else {
-                    format!("HOLD({})", omm_shared::abi::hold_reason_text(s.hold_reason))
+                    format!("HOLD({})", omm_bench::holds::hold_reason_text(s.hold_reason))
                 },
                 s.overruns,
                 s.faults,

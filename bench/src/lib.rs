@@ -2,6 +2,7 @@
 //! reports shared by `omm sim`, `omm run` and `omm bench`, and the child
 //! process type of `omm run`, `omm bench` and the integration tests.
 
+pub mod holds;
 pub mod plot;
 pub mod procs;
 pub mod progress;

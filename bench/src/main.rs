@@ -14,9 +14,9 @@ use cli::CliError;
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
 mod cmd_model;
+mod cmd_monitor;
 mod cmd_record;
 mod cmd_replay;
-mod cmd_monitor;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;

@@ -189,33 +189,6 @@ pub const HOLD_PLANT_FAULT: u32 = 1 << 6;
 /// `ControllerStatus.hold_reason` bit: shutting down (final Hold).
 pub const HOLD_SHUTDOWN: u32 = 1 << 7;
 
-/// The `HOLD_*` bits and their names, in bit order.
-pub const HOLD_REASON_NAMES: [(u32, &str); 8] = [
-    (HOLD_NO_STATE, "no_state"),
-    (HOLD_STALE, "stale"),
-    (HOLD_SEQ_STUCK, "seq_stuck"),
-    (HOLD_NON_FINITE, "non_finite"),
-    (HOLD_OUT_OF_RANGE, "out_of_range"),
-    (HOLD_REARMING, "rearming"),
-    (HOLD_PLANT_FAULT, "plant_fault"),
-    (HOLD_SHUTDOWN, "shutdown"),
-];
-
-/// The names of the `HOLD_*` bits set in `bits`, joined by `+` (`""` for 0;
-/// unknown bits as `0x..`).
-pub fn hold_reason_text(bits: u32) -> String {
-    let mut parts: Vec<String> = HOLD_REASON_NAMES
-        .iter()
-        .filter(|(b, _)| bits & b != 0)
-        .map(|(_, n)| n.to_string())
-        .collect();
-    let known = HOLD_REASON_NAMES.iter().fold(0, |a, (b, _)| a | b);
-    if bits & !known != 0 {
-        parts.push(format!("{:#x}", bits & !known));
-    }
-    parts.join("+")
-}
-
 /// `ControllerStatus.controller`: adaptive hybrid controller (CTC + RBFNN).
 pub const CONTROLLER_AHC: u32 = 0;
 /// `ControllerStatus.controller`: computed-torque baseline.
