@@ -369,9 +369,24 @@ impl Plan {
         robot: &str,
     ) -> Result<Vec<(&'static str, Hist)>, String> {
         let out = self.run_window_inner(w, dir, robot);
-        // The controller's trajectory log is not used here (and is ~13 MB
-        // per lockstep window): keep only histograms, summaries and logs.
-        let _ = std::fs::remove_file(dir.join("controller").join("trajectory.csv"));
+        // The trajectory logs and flight records are not used here (a
+        // lockstep window's controller record alone is ~100 MB): keep only
+        // histograms, summaries and logs.
+        for side in ["controller", "plant"] {
+            let Ok(entries) = std::fs::read_dir(dir.join(side)) else {
+                continue;
+            };
+            for e in entries.flatten() {
+                let p = e.path();
+                let bulky = matches!(
+                    p.extension().and_then(|x| x.to_str()),
+                    Some("mcap" | "ring" | "csv")
+                );
+                if bulky {
+                    let _ = std::fs::remove_file(&p);
+                }
+            }
+        }
         out
     }
 
