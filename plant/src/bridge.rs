@@ -74,10 +74,17 @@
 //!   applies the safe state for that step and counts a lockstep timeout.
 //!   `valid_until_ns` is not checked in this mode: the command is for exactly
 //!   the step that follows, in simulated time, and the timeout takes the
-//!   place of the wall-clock validity. Before the first state, and whenever
-//!   the command service has no publisher (the controller left), the plant
-//!   pauses — simulated time stands still, nothing is counted — and
-//!   re-publishes its current state when a controller (re)appears.
+//!   place of the wall-clock validity. The timeout runs only while the
+//!   controller's last command was a `Run`: before a controller's first
+//!   command (it is still setting up: memory locking and recorder files can
+//!   outlast the timeout on a loaded machine) and after a `Hold` (it may be
+//!   done: `omm-controller` sends a final `Hold`, then writes its outputs
+//!   with its ports still open) the plant waits without a limit. While
+//!   commands keep coming, `Run` or `Hold`, it steps as usual. Before the
+//!   first state, and whenever the command service has no publisher (the
+//!   controller left), the plant pauses — simulated time stands still,
+//!   nothing is counted — and re-publishes its current state when a
+//!   controller (re)appears.
 //! * [`Mode::Paced`]: free-runs on absolute deadlines like realtime, and
 //!   acts on the state of the same period: sense → controller → actuate
 //!   inside one period, as a motor-driver bus cycle does. A period whose
@@ -621,6 +628,9 @@ pub struct Bridge<B: Backend> {
     presence: Presence,
     state: PlantState,
     last_cmd: Option<Command>,
+    /// Lockstep: the connected controller's last command was a `Run` (the
+    /// timeout runs only then); false before its first command.
+    peer_running: bool,
     ring: StampRing,
     stats: BridgeStats,
     round_trip: LatencyHistogram,
@@ -692,6 +702,7 @@ impl<B: Backend> Bridge<B> {
             presence,
             state: PlantState::zeroed(),
             last_cmd: None,
+            peer_running: false,
             ring: StampRing::new(RING),
             stats: BridgeStats::default(),
             round_trip: LatencyHistogram::new(),
@@ -980,6 +991,8 @@ impl<B: Backend> Bridge<B> {
     fn wait_for_peer(&mut self, stop: &impl Fn() -> bool) -> bool {
         let mut waited = false;
         while !self.controller_present() {
+            // A controller that (re)appears is judged by its own commands.
+            self.peer_running = false;
             if stop() {
                 return false;
             }
@@ -999,6 +1012,8 @@ impl<B: Backend> Bridge<B> {
     }
 
     /// Lockstep: the command for state `k`, `None` on timeout, `Err` on stop.
+    /// The timeout counts only while the controller's last command was a
+    /// `Run` (`peer_running`); otherwise the plant waits without a limit.
     fn wait_command(&mut self, k: u64, stop: &impl Fn() -> bool) -> Result<Option<Command>, ()> {
         let timeout = self.cfg.lockstep_timeout_ns;
         let mut deadline = monotonic_ns().saturating_add(timeout);
@@ -1009,6 +1024,7 @@ impl<B: Backend> Bridge<B> {
             if let Some(cmd) = self.cmd_rx.newest() {
                 let now = monotonic_ns();
                 self.on_command(&cmd, now);
+                self.peer_running = cmd.mode == MODE_RUN;
                 if cmd.state_seq == k {
                     return Ok(Some(cmd));
                 }
@@ -1022,7 +1038,10 @@ impl<B: Backend> Bridge<B> {
                 continue;
             }
             let now = monotonic_ns();
-            if now >= deadline {
+            if !self.peer_running {
+                // Setting up, or done after its Hold: pause, don't time out.
+                deadline = now.saturating_add(timeout);
+            } else if now >= deadline {
                 return Ok(None);
             }
             let slice = (deadline - now).min(WAIT_SLICE_NS);

@@ -279,6 +279,83 @@ impl Monitor {
     }
 }
 
+/// A controller stand-in: the ports a controller opens (a state subscriber
+/// with its listener, a command publisher with its notifier), driven by the
+/// test, so a test decides exactly which states are answered, how and when.
+pub struct StandIn {
+    /// States of the robot.
+    pub state: Receiver<PlantState>,
+    /// Commands to the robot.
+    pub cmd: ipc::Sender<omm_shared::abi::Command>,
+    seq: u64,
+    // Declared last: dropped after the ports.
+    _cmd_ch: Channel<omm_shared::abi::Command>,
+    _state_ch: Channel<PlantState>,
+    _node: iceoryx2::node::Node<ipc::Ipc>,
+}
+
+impl std::fmt::Debug for StandIn {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("StandIn").field("seq", &self.seq).finish()
+    }
+}
+
+impl StandIn {
+    /// Opens the ports for `robot` with iceoryx2 configuration `cfg`.
+    pub fn new(robot: &str, cfg: &iceoryx2::config::Config) -> Self {
+        ipc::init_logging();
+        let node = ipc::create_node("omm-test-stand-in", cfg).expect("node");
+        let state_ch =
+            Channel::<PlantState>::open(&node, &state_service(robot), qos::MAX_PUBLISHERS)
+                .expect("state service");
+        let cmd_ch = Channel::<omm_shared::abi::Command>::open(
+            &node,
+            &command_service(robot),
+            qos::COMMAND_MAX_PUBLISHERS,
+        )
+        .expect("command service");
+        Self {
+            state: state_ch.receiver().expect("state subscriber"),
+            cmd: cmd_ch.sender().expect("command publisher"),
+            seq: 0,
+            _cmd_ch: cmd_ch,
+            _state_ch: state_ch,
+            _node: node,
+        }
+    }
+
+    /// Waits up to `timeout` for a state newer than `after` (seq); the newest.
+    pub fn next_state(&self, after: u64, timeout: Duration) -> Option<PlantState> {
+        let t0 = Instant::now();
+        loop {
+            if let Some(s) = self.state.newest() {
+                if s.seq > after {
+                    return Some(s);
+                }
+            }
+            let left = timeout.checked_sub(t0.elapsed())?;
+            self.state.wait(left.min(Duration::from_millis(5)));
+        }
+    }
+
+    /// Answers `state` with a command of `mode` (`MODE_RUN` or `MODE_HOLD`),
+    /// valid for a second, small torques; returns the command's seq.
+    pub fn answer(&mut self, state: &PlantState, mode: u32) -> u64 {
+        self.seq += 1;
+        let now = ipc::monotonic_ns();
+        let mut c = omm_shared::abi::Command::zeroed();
+        c.seq = self.seq;
+        c.state_seq = state.seq;
+        c.stamp_ns = now;
+        c.valid_until_ns = now + 1_000_000_000;
+        c.mode = mode;
+        c.wheel_rate = [0.1; 6];
+        c.arm_torque = [0.5, -0.2, 0.05];
+        self.cmd.send(&c).expect("send command");
+        self.seq
+    }
+}
+
 /// The repository root.
 pub fn repo_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("..")

@@ -14,10 +14,10 @@ use omm_bridge::runtime::{
     default_config, omm_bridge_run, BackendVtable, CActuation, Report, OMM_BRIDGE_MODE_LOCKSTEP,
 };
 use omm_bridge::{OMM_BRIDGE_OK, OMM_BRIDGE_TIMEOUT};
-use omm_shared::abi::{command_service, qos, state_service, Command, PlantState, MODE_RUN};
+use omm_shared::abi::{Command, PlantState, MODE_RUN};
 use omm_shared::alloc_count::{self, CountingAlloc};
-use omm_shared::ipc::{self, monotonic_ns, Channel};
-use omm_tests::Isolation;
+use omm_shared::ipc;
+use omm_tests::{Isolation, StandIn};
 use std::ffi::{c_void, CString};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -29,33 +29,16 @@ static ALLOC: CountingAlloc = CountingAlloc;
 const WARM_UP: u64 = 500;
 const ARMED: u64 = 5000;
 
-/// A controller stand-in on its own thread: answers every state with a Run
-/// command for it, until `stop`.
+/// A controller stand-in ([`StandIn`]) on its own thread: answers every
+/// state with a Run command for it, until `stop`; returns the last seq sent.
 fn peer(robot: String, stop: Arc<AtomicBool>) -> std::thread::JoinHandle<u64> {
     std::thread::spawn(move || {
-        let node = ipc::create_node("omm-test-peer", &ipc::config().unwrap()).unwrap();
-        let st = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
-            .unwrap();
-        let cm =
-            Channel::<Command>::open(&node, &command_service(&robot), qos::COMMAND_MAX_PUBLISHERS)
-                .unwrap();
-        let rx = st.receiver().unwrap();
-        let tx = cm.sender().unwrap();
+        let mut s = StandIn::new(&robot, &ipc::config().unwrap());
         let mut seq = 0;
         while !stop.load(Ordering::Relaxed) {
-            rx.wait(Duration::from_millis(5));
-            if let Some(s) = rx.newest() {
-                seq += 1;
-                let now = monotonic_ns();
-                let mut c = Command::zeroed();
-                c.seq = seq;
-                c.state_seq = s.seq;
-                c.stamp_ns = now;
-                c.valid_until_ns = now + 1_000_000_000;
-                c.mode = MODE_RUN;
-                c.wheel_rate = [0.1; 6];
-                c.arm_torque = [0.5, -0.2, 0.05];
-                tx.send(&c).unwrap();
+            s.state.wait(Duration::from_millis(5));
+            if let Some(st) = s.state.newest() {
+                seq = s.answer(&st, MODE_RUN);
             }
         }
         seq

@@ -8,7 +8,7 @@
 //! at 1 kHz, and the speed of `omm replay` over it.
 
 use super::hist::{new_hist, Hist};
-use omm_controller::recorder::{start_writer, CycleRecorder};
+use omm_controller::recorder::CycleRecorder;
 use omm_controller::replay::{replay, ReplayOptions};
 use omm_controller::runtime::{Controller, LoopConfig, LoopMode, MonotonicClock, Ports};
 use omm_controller::safety::SafetyConfig;
@@ -16,10 +16,12 @@ use omm_controller::{ArmLaw, LawConfig};
 use omm_plant::{Actuation, SimPlant};
 use omm_shared::abi::{Command, ControllerStatus, PlantState};
 use omm_shared::ipc::monotonic_ns;
-use omm_shared::record::file::RunInfo;
+use omm_shared::record::file::{Recorder, RecorderTiming, RunInfo};
 use omm_shared::scenario::{ControllerKind, Scenario};
 use std::fmt::Write as _;
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 
 /// Ports that publish nowhere (the bench times the cycle, not IPC).
 #[derive(Debug, Default)]
@@ -170,7 +172,22 @@ pub fn measure(dir: &Path, windows: usize, n: usize) -> Result<RecordCost, Strin
         metadata: meta,
         attachments: Vec::new(),
     };
-    let (writer, mcap) = start_writer(&rec, &rdir, &info, 10)?;
+    // The process's writer thread (`start_writer`) minus the CSV, counting
+    // the cycle records it has written, so each window can wait for it.
+    let written = Arc::new(AtomicU64::new(0));
+    let counter = written.clone();
+    let mcap = rdir.join(omm_controller::recorder::files::MCAP);
+    let writer = Recorder::start(
+        &mcap,
+        rec.sources(),
+        &info,
+        RecorderTiming::default(),
+        Box::new(move |ch, _| {
+            if ch == 0 {
+                counter.fetch_add(1, Ordering::Relaxed);
+            }
+        }),
+    )?;
     b.ctl.set_recorder(rec);
     let (mut ha, mut hb) = (new_hist(), new_hist());
     let (mut sa, mut sb) = (0u64, 0u64);
@@ -182,8 +199,20 @@ pub fn measure(dir: &Path, windows: usize, n: usize) -> Result<RecordCost, Strin
             b.run(n, &mut sb, Some(&mut hb));
             a.run(n, &mut sa, Some(&mut ha));
         }
-        // The writer thread drains at its own pace, as in the process.
-        std::thread::sleep(std::time::Duration::from_millis(20));
+        // The writer thread drains at its own pace, as in the process; the
+        // cycles here run ~500× faster than 1 kHz, so wait until it has
+        // caught up (on a loaded machine it could otherwise fall a whole
+        // ring behind, lose records, and the replay below would refuse the gap).
+        let t0 = std::time::Instant::now();
+        while written.load(Ordering::Relaxed) < sb {
+            if t0.elapsed() > std::time::Duration::from_secs(60) {
+                return Err(format!(
+                    "flight-recorder cost: the writer thread wrote {} of {sb} cycle records in 60 s",
+                    written.load(Ordering::Relaxed)
+                ));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
     }
     b.ctl.shutdown();
     let wr = writer.finish();
