@@ -16,6 +16,9 @@ pub const MCAP: &str = "record.mcap";
 pub const RING: &str = "record.ring";
 /// Periods the ring holds (16.4 s at 1 kHz, 6.0 MiB).
 pub const RING_PERIODS: u64 = 16_384;
+/// The `program` metadata of the processes that write plant records:
+/// `omm-plant`, and a C/C++ bridge through the C API's `omm_bridge_run`.
+pub const PROGRAMS: [&str; 2] = ["omm-plant", "omm_bridge_run"];
 
 /// Creates the ring in `dir` (written and locked). Not real-time safe.
 pub fn create_ring(dir: &Path) -> Result<RingWriter<PlantCycle>, RingError> {
@@ -90,7 +93,12 @@ pub fn summarize(path: &Path) -> Result<PlantSummary, String> {
     if let Some(p) = open {
         s.safe_state_periods.push(p);
     }
-    if info.run.metadata.get("program").map(String::as_str) != Some("omm-plant") {
+    if !info
+        .run
+        .metadata
+        .get("program")
+        .is_some_and(|p| PROGRAMS.contains(&p.as_str()))
+    {
         return Err(format!("{}: not a plant record", path.display()));
     }
     Ok(s)

@@ -98,6 +98,10 @@ fn runtime_loop_allocates_nothing() {
     cfg.duration_ns = (WARM_UP + ARMED + 500) * 1_000_000;
     cfg.lock_memory = 0;
     cfg.handle_signals = 0;
+    // With out_dir the loop also writes the flight record's ring.
+    let out = omm_tests::temp_dir(&format!("na-run-{}", iso.robot));
+    let out_c = CString::new(out.to_str().unwrap()).unwrap();
+    cfg.out_dir = out_c.as_ptr();
     let mut dev = Dev::default();
     let vt = BackendVtable {
         user: &mut dev as *mut Dev as *mut c_void,
@@ -142,6 +146,8 @@ fn runtime_loop_allocates_nothing() {
         "omm_bridge_run's loop allocated {} times ({} bytes) in {ARMED} cycles",
         counted.count, counted.bytes
     );
+    let rec = omm_plant::recorder::summarize(&out.join("plant").join("record.mcap")).unwrap();
+    assert_eq!(rec.periods, rep.stats.states_published, "{rec:?} {rep:?}");
 }
 
 fn port_cycle_allocates_nothing() {

@@ -117,6 +117,25 @@ fn c_bridge_serves_the_controller_in_lockstep() {
     assert_eq!(u(&cs, "seq_gaps"), 0, "{cs}");
     assert_eq!(u(&cs, "faults"), 0, "{cs}");
     assert!(u(&cs, "run_cycles") > 2900, "{cs}");
+    // The C runtime keeps the plant's flight record too (with out_dir):
+    // every published state; each step after the first applied the
+    // controller's Run answer or, for its start-up Holds only, the safe state.
+    let rec = omm_plant::recorder::summarize(&out_b.join("plant").join("record.mcap"))
+        .expect("the C bridge's plant/record.mcap");
+    assert_eq!(rec.periods, 3001, "{rec:?}");
+    assert_eq!(
+        rec.commands_applied + rec.safe_state_cycles,
+        3000,
+        "{rec:?}"
+    );
+    assert_eq!(
+        rec.commands_applied,
+        u(&cs, "run_cycles") - 1,
+        "{rec:?} {cs}"
+    );
+    assert!(rec.safe_state_periods.len() <= 1, "{rec:?}");
+    assert!(rec.safe_state_periods.iter().all(|p| p[0] <= 2), "{rec:?}");
+    assert!((rec.sim_time_s - 3.0).abs() < 1e-9, "{rec:?}");
 }
 
 /// Realtime: the controller runs against the C bridge; a second C bridge for

@@ -8,9 +8,10 @@ use crate::{c_str, guard, Error, OMM_BRIDGE_ERR_INVALID_ARGUMENT, OMM_BRIDGE_OK}
 use omm_plant::bridge::{
     write_outputs, Backend, Bridge, BridgeConfig, BridgeReport, BridgeStats, Mode,
 };
-use omm_plant::Actuation;
+use omm_plant::{recorder, Actuation};
 use omm_shared::abi::PlantState;
 use omm_shared::latency::Percentiles;
+use omm_shared::record::file::RunInfo;
 use omm_shared::rt;
 use std::ffi::{c_char, c_int, c_void};
 use std::path::PathBuf;
@@ -521,7 +522,21 @@ pub unsafe extern "C" fn omm_bridge_run(
                 )
             })?;
         }
-        let bridge = Bridge::new(checked.bridge, backend)?;
+        let info = run_info(&checked.bridge);
+        let mut bridge = Bridge::new(checked.bridge, backend)?;
+        // The flight recorder, as omm-plant's: DIR/plant/record.ring →
+        // DIR/plant/record.mcap (only with out_dir).
+        let writer = match &out_dir {
+            Some(d) => {
+                let dir = d.join("plant");
+                let io = |e: String| Error::new(crate::OMM_BRIDGE_ERR_IO, format!("out_dir: {e}"));
+                let ring = recorder::create_ring(&dir).map_err(|e| io(e.to_string()))?;
+                let w = recorder::start_writer(&ring, &dir, &info).map_err(io)?;
+                bridge.set_recorder(ring);
+                Some(w)
+            }
+            None => None,
+        };
         let setup = rt::setup_thread(&checked.rt);
         for w in setup.warnings() {
             eprintln!("omm_bridge: {w}");
@@ -536,15 +551,50 @@ pub unsafe extern "C" fn omm_bridge_run(
         if checked.rt.priority > 0 {
             rt::set_normal_priority();
         }
+        let recorded = match writer.map(|w| w.finish()) {
+            Some(r) => match r.error {
+                Some(e) => Err(Error::new(
+                    crate::OMM_BRIDGE_ERR_IO,
+                    format!("{e}; the ring still holds the last periods: `omm record recover DIR`"),
+                )),
+                None => Ok(()),
+            },
+            None => Ok(()),
+        };
         let written = match &out_dir {
             Some(d) => write_outputs(d, &result)
                 .map(|_| ())
                 .map_err(|e| Error::new(crate::OMM_BRIDGE_ERR_IO, e)),
             None => Ok(()),
         };
+        let written = written.and(recorded);
         fill_report(report, &result)?;
         written.map(|()| OMM_BRIDGE_OK)
     })
+}
+
+/// The metadata of a C bridge's record (`program` = `omm_bridge_run`).
+fn run_info(cfg: &BridgeConfig) -> RunInfo {
+    let mut m = std::collections::BTreeMap::new();
+    for (k, v) in [
+        ("program", recorder::PROGRAMS[1].to_string()),
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("robot", cfg.robot.clone()),
+        ("mode", cfg.mode.name().to_string()),
+        ("period_ns", cfg.period_ns.to_string()),
+        ("deadline_ns", cfg.deadline_ns.to_string()),
+        ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
+        (
+            "duration_ns",
+            cfg.duration_ns.map_or("0".into(), |d| d.to_string()),
+        ),
+    ] {
+        m.insert(k.to_string(), v);
+    }
+    RunInfo {
+        metadata: m,
+        attachments: Vec::new(),
+    }
 }
 
 #[cfg(test)]
