@@ -492,9 +492,19 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
         t.contains("omm record recover"),
         "says it is cut short: {t}"
     );
+    // Flip 64 bytes inside the compressed data of the chunk nearest the
+    // middle of the file (the middle itself may fall in a message index,
+    // which a linear read does not need).
     let mut bad = good.clone();
-    let mid = bad.len() / 2;
-    for b in &mut bad[mid..mid + 64] {
+    let data = chunk_data_ranges(&good);
+    let r = data
+        .iter()
+        .find(|r| r.end > good.len() / 2)
+        .or(data.last())
+        .expect("the record has chunks")
+        .clone();
+    let mid = (r.start + r.end) / 2;
+    for b in &mut bad[mid.saturating_sub(32).max(r.start)..(mid + 32).min(r.end)] {
         *b ^= 0x5a;
     }
     let corrupt = out.join("corrupt.mcap");
@@ -502,10 +512,38 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
     let o = omm(&["replay", corrupt.to_str().unwrap()]);
     let t = text(&o);
     assert!(!t.contains("panicked"), "{t}");
+    // Either the chunk no longer decodes or fails its CRC ("damaged"), or
+    // its garbled records break the cycle sequence (an error, exit 1).
     assert!(
         !o.status.success() || t.contains("damaged"),
         "a corrupt chunk is reported: {t}"
     );
+}
+
+/// The byte ranges of each chunk's (compressed) records in an MCAP file,
+/// from its record framing: opcode u8, length u64, then for a chunk (0x06)
+/// start and end time u64, uncompressed size u64, CRC u32, compression
+/// string (u32 length + bytes), records (u64 length + bytes).
+fn chunk_data_ranges(f: &[u8]) -> Vec<std::ops::Range<usize>> {
+    let u64_at = |i: usize| u64::from_le_bytes(f[i..i + 8].try_into().unwrap()) as usize;
+    let u32_at = |i: usize| u32::from_le_bytes(f[i..i + 4].try_into().unwrap()) as usize;
+    let mut out = Vec::new();
+    let mut pos = 8; // magic
+    while pos + 9 <= f.len() {
+        let (op, len) = (f[pos], u64_at(pos + 1));
+        let body = pos + 9;
+        if op == 0x06 {
+            let s = u32_at(body + 28);
+            let at = body + 32 + s;
+            let n = u64_at(at);
+            out.push(at + 8..at + 8 + n);
+        }
+        if op == 0x0f {
+            break; // data end
+        }
+        pos = body + len;
+    }
+    out
 }
 
 #[test]

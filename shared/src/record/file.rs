@@ -241,7 +241,9 @@ pub fn read_record_with(
         return Err(format!("{p}: not an MCAP file (bad magic)"));
     }
     let complete = map.len() >= 16 && map[map.len() - 8..] == mcap::MAGIC[..];
-    let opts = mcap::read::Options::IgnoreEndMagic.into();
+    // A crash leaves no end magic; a chunk whose bytes changed on disk fails
+    // its CRC (which the writer always stores) and ends the read there.
+    let opts = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
     let reader = mcap::read::ChunkFlattener::new_with_options(&map, opts)
         .map_err(|e| format!("{p}: {e}"))?;
     let mut info = ReadInfo::default();
