@@ -52,12 +52,14 @@
 use nalgebra::{SVector, Vector3, Vector6};
 use omm_shared::abi::{Command, PlantState, MODE_RUN, STATUS_SAFE_STATE, STATUS_SIMULATED};
 use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
-use omm_shared::kinematics::{wheel_jacobian, wheel_jacobian_pinv, WheelJacobian};
+use omm_shared::kinematics::{
+    wheel_jacobian, wheel_jacobian_pinv, wheel_jacobian_sin_cos, WheelJacobian,
+};
 use omm_shared::linalg::solve_spd3;
 use omm_shared::params::WheelParams;
 use omm_shared::scenario::{
-    ActuatorSpec, ArmFriction, Disturbance, InitialState, PlantSpec, RateSensing, ScenarioError,
-    SensorSpec, ServoModel,
+    ActuatorSpec, ArmFriction, CoulombScheme, Disturbance, InitialState, PlantSpec, RateSensing,
+    ScenarioError, SensorSpec, ServoModel,
 };
 use rand_core::{Rng, SeedableRng};
 use rand_xorshift::XorShiftRng;
@@ -123,6 +125,38 @@ impl Noise {
 /// Integrator state: `q (6), q̇ (6), ζ (6)`.
 type X = SVector<f64, 18>;
 
+/// `(sin, cos)` of the angles the derivative needs: `θb`, `η1..3` (wheel
+/// Jacobian) and the model's angle terms `ψ0..3` (arm rows).
+type Trig = [(f64, f64); 8];
+
+/// The event scheme carries [`Trig`] from stage to stage and from period
+/// to period by the addition formulas, and recomputes it with `sin_cos`
+/// every this many periods (the test `carried_trig_stays_within_1e_14`).
+const TRIG_RESYNC_PERIODS: u64 = 64;
+
+/// Largest angle increment carried by the addition formulas [rad]; a
+/// larger one (a violent transient) recomputes with `sin_cos`.
+const TRIG_CARRY_MAX: f64 = 0.0625;
+
+/// `(sin δ, cos δ)` for `|δ| ≤ TRIG_CARRY_MAX` by their Taylor polynomials
+/// (the first omitted terms, `δ¹¹/11!` and `δ¹²/12!`, are below 10⁻²⁰).
+#[inline]
+fn small_sin_cos(d: f64) -> (f64, f64) {
+    let d2 = d * d;
+    let s = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))));
+    let c = 1.0
+        - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))));
+    (s, c)
+}
+
+/// The increments of the [`Trig`] angles for a state increment `d`.
+#[inline]
+fn angle_increments(d: &X) -> [f64; 8] {
+    let p1 = d[2] + d[3];
+    let p2 = p1 + d[4];
+    [d[2], d[13], d[15], d[17], d[2], p1, p2, p2 + d[5]]
+}
+
 /// What the plant applies during one period.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Actuation {
@@ -162,6 +196,19 @@ pub struct SimPlant {
     servo: ServoModel,
     omega_s: f64,
     substeps: usize,
+    coulomb: CoulombScheme,
+    /// Joints with a Coulomb term (`scale·gain_i > 0`).
+    has_coulomb: [bool; 3],
+    /// Breakaway torque `scale·gain_i·(offset_i + 1)` [N·m].
+    breakaway: [f64; 3],
+    /// Friction mode of each arm joint (event scheme): `+1`/`−1` slipping
+    /// on that branch of `Δ2`, `0` stuck. Always `+1` without a Coulomb term.
+    modes: [f64; 3],
+    /// [`Trig`] of `x` (event scheme).
+    trig: Trig,
+    /// Mode switches located so far, and periods that had one.
+    events: u64,
+    event_periods: u64,
     period_s: f64,
     x: X,
     time_s: f64,
@@ -211,6 +258,17 @@ impl SimPlant {
             servo: spec.servo,
             omega_s: 2.0 * core::f64::consts::PI * spec.servo_bandwidth_hz,
             substeps: spec.substeps,
+            coulomb: spec.coulomb,
+            has_coulomb: core::array::from_fn(|i| {
+                spec.friction.scale * spec.friction.gain[i] > 0.0
+            }),
+            breakaway: core::array::from_fn(|i| {
+                spec.friction.scale * spec.friction.gain[i] * (spec.friction.offset[i] + 1.0)
+            }),
+            modes: [1.0; 3],
+            trig: [(0.0, 1.0); 8],
+            events: 0,
+            event_periods: 0,
             period_s,
             x,
             time_s: 0.0,
@@ -231,6 +289,8 @@ impl SimPlant {
         // difference against).
         let first = plant.sample(None);
         plant.samples = [first; DELAY_SLOTS];
+        plant.modes_from_rates(true);
+        plant.trig = plant.trig_of(&plant.x);
         Ok(plant)
     }
 
@@ -369,12 +429,87 @@ impl SimPlant {
         s
     }
 
+    /// Friction modes from the signs of the current arm rates: slipping
+    /// that way, stuck at exactly zero (`all`), or only joints whose rate
+    /// left zero or changed sign (`!all`, after the ideal servo's impulse).
+    fn modes_from_rates(&mut self, all: bool) {
+        for i in 0..3 {
+            if !self.has_coulomb[i] {
+                self.modes[i] = 1.0;
+                continue;
+            }
+            let w = self.x[9 + i];
+            if w > 0.0 {
+                self.modes[i] = 1.0;
+            } else if w < 0.0 {
+                self.modes[i] = -1.0;
+            } else if all {
+                self.modes[i] = 0.0;
+            }
+        }
+    }
+
+    /// Mode switches located so far (event scheme).
+    pub fn events(&self) -> u64 {
+        self.events
+    }
+
+    /// Periods in which at least one mode switch was located.
+    pub fn event_periods(&self) -> u64 {
+        self.event_periods
+    }
+
+    /// [`Trig`] of a state by `sin_cos`.
+    fn trig_of(&self, x: &X) -> Trig {
+        let psi = self.model.angle_terms(&Vector6::from_fn(|i, _| x[i]));
+        [
+            x[2].sin_cos(),
+            x[13].sin_cos(),
+            x[15].sin_cos(),
+            x[17].sin_cos(),
+            psi[0].sin_cos(),
+            psi[1].sin_cos(),
+            psi[2].sin_cos(),
+            psi[3].sin_cos(),
+        ]
+    }
+
+    /// [`Trig`] of `x + d` from that of `x` by the addition formulas
+    /// (`sin_cos` of `x_new = x + d` when an increment is large).
+    #[inline]
+    fn carry(&self, trig: &Trig, x_new: &X, d: &X) -> Trig {
+        let inc = angle_increments(d);
+        if inc.iter().all(|v| v.abs() <= TRIG_CARRY_MAX) {
+            core::array::from_fn(|k| {
+                let (s0, c0) = trig[k];
+                let (sd, cd) = small_sin_cos(inc[k]);
+                (s0 * cd + c0 * sd, c0 * cd - s0 * sd)
+            })
+        } else {
+            self.trig_of(x_new)
+        }
+    }
+
     /// Time derivative of the integrator state under `u` at time `t`.
-    fn deriv(&mut self, t: f64, x: &X, u: &Actuation, hold_platform: bool) -> X {
-        let q = Vector6::from_fn(|i, _| x[i]);
+    ///
+    /// `fixed`: the former scheme, `Δ2` with `sgn(θ̇)` of this stage.
+    /// Otherwise the friction of `self.modes`: a slipping joint on its
+    /// branch (continued smoothly past zero), a stuck joint held with
+    /// `θ̈_i = 0` and its holding torque written to `hold[i]`.
+    #[allow(clippy::too_many_arguments)]
+    fn deriv(
+        &mut self,
+        t: f64,
+        x: &X,
+        trig: &Trig,
+        u: &Actuation,
+        hold_platform: bool,
+        fixed: bool,
+        hold: &mut [f64; 3],
+    ) -> X {
         let qd = Vector6::from_fn(|i, _| x[6 + i]);
         let qd1 = Vector3::new(qd[0], qd[1], qd[2]);
-        let j0 = self.j0(x);
+        let j0 = wheel_jacobian_sin_cos(&self.wheels, trig[0], &[trig[1], trig[2], trig[3]]);
         let qdd1 = if hold_platform {
             Vector3::zeros()
         } else {
@@ -386,17 +521,63 @@ impl SimPlant {
             .unwrap_or_else(Vector3::zeros);
             self.omega_s * (target - qd1)
         };
-        let (rows, bias) = self.model.arm_rows_mut(&q, &qd, &mut self.data);
+        let (rows, bias) = self.model.arm_rows_sin_cos_mut(
+            &[trig[4], trig[5], trig[6], trig[7]],
+            &qd,
+            &mut self.data,
+        );
         let m21 = rows.fixed_view::<3, 3>(0, 0);
-        let m22 = rows.fixed_view::<3, 3>(0, 3).into_owned();
-        let fr = self.friction.torque(&[qd[3], qd[4], qd[5]]);
+        let mut m22 = rows.fixed_view::<3, 3>(0, 3).into_owned();
+        let w = [qd[3], qd[4], qd[5]];
+        let fr = if fixed {
+            self.friction.torque(&w)
+        } else {
+            core::array::from_fn(|i| branch_torque(&self.friction, i, self.modes[i], w[i]))
+        };
         let di = self.disturbance.torque(t);
-        let rhs = Vector3::from_fn(|i, _| u.arm_torque[i] - bias[i] - fr[i] - di[i]) - m21 * qdd1;
+        if fixed {
+            // The former expression, term for term (bit-identical results).
+            let rhs =
+                Vector3::from_fn(|i, _| u.arm_torque[i] - bias[i] - fr[i] - di[i]) - m21 * qdd1;
+            let qdd2 = solve_spd3(&m22, &rhs).unwrap_or_else(Vector3::zeros);
+            return self.assemble(x, &j0, &qdd1, &qdd2);
+        }
+        let r = Vector3::from_fn(|i, _| u.arm_torque[i] - bias[i] - di[i]) - m21 * qdd1;
+        let mut rhs = Vector3::from_fn(|i, _| r[i] - fr[i]);
+        let stuck = self.modes.contains(&0.0);
+        let m22_full = m22;
+        if stuck {
+            // θ̈_i = 0 for a stuck joint: its row and column leave the
+            // system (replaced by the identity, which keeps it SPD).
+            for i in 0..3 {
+                if self.modes[i] == 0.0 {
+                    for k in 0..3 {
+                        m22[(i, k)] = 0.0;
+                        m22[(k, i)] = 0.0;
+                    }
+                    m22[(i, i)] = 1.0;
+                    rhs[i] = 0.0;
+                }
+            }
+        }
         let qdd2 = solve_spd3(&m22, &rhs).unwrap_or_else(Vector3::zeros);
-        let zd = j0 * qd1;
+        if stuck {
+            for i in 0..3 {
+                if self.modes[i] == 0.0 {
+                    hold[i] = r[i] - (m22_full.row(i) * qdd2)[0];
+                }
+            }
+        }
+        self.assemble(x, &j0, &qdd1, &qdd2)
+    }
+
+    /// `ẋ` from the accelerations: `[q̇, q̈1, q̈2, J0 q̇1]`.
+    #[inline]
+    fn assemble(&self, x: &X, j0: &WheelJacobian, qdd1: &Vector3<f64>, qdd2: &Vector3<f64>) -> X {
+        let zd = j0 * Vector3::new(x[6], x[7], x[8]);
         let mut dx = X::zeros();
         for i in 0..6 {
-            dx[i] = qd[i];
+            dx[i] = x[6 + i];
             dx[12 + i] = zd[i];
         }
         for i in 0..3 {
@@ -422,19 +603,241 @@ impl SimPlant {
         self.samples[self.head] = next;
     }
 
-    /// `n` classic RK4 steps over one period from `x0` under `u` into `self.x`.
+    /// `n` classic RK4 steps over one period from `x0` under `u` into
+    /// `self.x`, `sgn(θ̇)` at every stage (the `fixed_step` scheme).
     fn rk4(&mut self, x0: &X, u: &Actuation, ideal: bool, n: usize) {
         let h = self.period_s / n as f64;
         let mut x = *x0;
+        let mut hold = [0.0; 3];
         for k in 0..n {
             let t = self.time_s + k as f64 * h;
-            let k1 = self.deriv(t, &x, u, ideal);
-            let k2 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k1), u, ideal);
-            let k3 = self.deriv(t + 0.5 * h, &(x + 0.5 * h * k2), u, ideal);
-            let k4 = self.deriv(t + h, &(x + h * k3), u, ideal);
+            // sin_cos at every stage (bit-identical to the former scheme).
+            let mut at = |p: &mut Self, t: f64, x: &X| {
+                let trig = p.trig_of(x);
+                p.deriv(t, x, &trig, u, ideal, true, &mut hold)
+            };
+            let k1 = at(self, t, &x);
+            let k2 = at(self, t + 0.5 * h, &(x + 0.5 * h * k1));
+            let k3 = at(self, t + 0.5 * h, &(x + 0.5 * h * k2));
+            let k4 = at(self, t + h, &(x + h * k3));
             x += h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
         }
         self.x = x;
+    }
+
+    /// Releases stuck joints whose holding torque (in `hold`, from the
+    /// derivative `k1` just evaluated at `x`) exceeds breakaway, one at a
+    /// time (the largest excess first, as releasing one changes the
+    /// others' holding torques), re-evaluating `k1`. Returns whether a mode
+    /// changed.
+    #[allow(clippy::too_many_arguments)]
+    fn release_stuck(
+        &mut self,
+        t: f64,
+        x: &X,
+        trig: &Trig,
+        u: &Actuation,
+        ideal: bool,
+        k1: &mut X,
+        hold: &mut [f64; 3],
+    ) -> bool {
+        let mut changed = false;
+        for _ in 0..3 {
+            let mut worst = None;
+            let mut excess = 1.0;
+            for i in 0..3 {
+                if self.modes[i] == 0.0 {
+                    let e = hold[i].abs() / self.breakaway[i];
+                    if e > excess {
+                        excess = e;
+                        worst = Some(i);
+                    }
+                }
+            }
+            let Some(i) = worst else { break };
+            self.modes[i] = hold[i].signum();
+            changed = true;
+            *k1 = self.deriv(t, x, trig, u, ideal, false, hold);
+        }
+        changed
+    }
+
+    /// One RK4 step of length `h` from `x` (with [`Trig`] `trig`) with the
+    /// modes fixed; `k1` is given. Returns the new state, its [`Trig`] and
+    /// `k4`, and the holding torques at the midpoint (from `k3`) and the end
+    /// (from `k4`) into `holds`.
+    #[allow(clippy::too_many_arguments)]
+    fn rk4_modes(
+        &mut self,
+        t: f64,
+        x: &X,
+        trig: &Trig,
+        k1: &X,
+        h: f64,
+        u: &Actuation,
+        ideal: bool,
+        holds: &mut [[f64; 3]; 2],
+    ) -> (X, Trig, X) {
+        let mut scratch = [0.0; 3];
+        let d = 0.5 * h * k1;
+        let xs = x + d;
+        let ts = self.carry(trig, &xs, &d);
+        let k2 = self.deriv(t + 0.5 * h, &xs, &ts, u, ideal, false, &mut scratch);
+        let d = 0.5 * h * k2;
+        let xs = x + d;
+        let ts = self.carry(trig, &xs, &d);
+        let k3 = self.deriv(t + 0.5 * h, &xs, &ts, u, ideal, false, &mut holds[0]);
+        let d = h * k3;
+        let xs = x + d;
+        let ts = self.carry(trig, &xs, &d);
+        let k4 = self.deriv(t + h, &xs, &ts, u, ideal, false, &mut holds[1]);
+        let d = h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
+        let x1 = x + d;
+        // The increment the stored state really took (exact for the
+        // angles), so that the carried values follow its rounding.
+        let t1 = self.carry(trig, &x1, &(x1 - x));
+        (x1, t1, k4)
+    }
+
+    /// One step of length `h_total` from `self.x` in the event scheme.
+    /// Returns whether a mode switched.
+    fn event_step(&mut self, t0: f64, h_total: f64, u: &Actuation, ideal: bool) -> bool {
+        /// Beyond this many switches in one step the rest is taken with the
+        /// modes fixed (a guard against chattering; never reached in the
+        /// scenarios measured).
+        const MAX_EVENTS: usize = 8;
+        let mut x = self.x;
+        let mut trig = self.trig;
+        let mut done = 0.0;
+        let mut n_events = 0usize;
+        let mut hold0 = [0.0; 3];
+        loop {
+            let t = t0 + done;
+            let h = h_total - done;
+            // A slipping rate on the wrong side of zero (from the tiny
+            // residual of a located event): it slips the way it moves.
+            for i in 0..3 {
+                if self.has_coulomb[i] && self.modes[i] != 0.0 && self.modes[i] * x[9 + i] < 0.0 {
+                    self.modes[i] = -self.modes[i];
+                }
+            }
+            let mut k1 = self.deriv(t, &x, &trig, u, ideal, false, &mut hold0);
+            if n_events < MAX_EVENTS
+                && self.release_stuck(t, &x, &trig, u, ideal, &mut k1, &mut hold0)
+            {
+                n_events += 1;
+            }
+            let mut holds = [[0.0; 3]; 2];
+            let (x1, trig1, k4) = self.rk4_modes(t, &x, &trig, &k1, h, u, ideal, &mut holds);
+            if n_events >= MAX_EVENTS {
+                x = x1;
+                trig = trig1;
+                break;
+            }
+            // The earliest event in the step, as a fraction of it.
+            let mut first: Option<(f64, usize, f64)> = None;
+            let mut slip_poly = [[0.0; 4]; 3];
+            for i in 0..3 {
+                if !self.has_coulomb[i] {
+                    continue;
+                }
+                let m = self.modes[i];
+                let hit = if m != 0.0 {
+                    // Slipping: does the rate reach zero? Cubic Hermite of
+                    // m·θ̇_i (positive at the start) over the step.
+                    let (w0, w1) = (m * x[9 + i], m * x1[9 + i]);
+                    if w1 > 0.0 {
+                        None
+                    } else {
+                        let (a0, a1) = (m * k1[9 + i] * h, m * k4[9 + i] * h);
+                        let c = [
+                            w0,
+                            a0,
+                            -3.0 * w0 - 2.0 * a0 + 3.0 * w1 - a1,
+                            2.0 * w0 + a0 - 2.0 * w1 + a1,
+                        ];
+                        slip_poly[i] = c;
+                        Some((earliest_root(&c), 0.0))
+                    }
+                } else {
+                    // Stuck: does the holding torque reach ±breakaway?
+                    // Quadratic through the start, midpoint and end.
+                    let (f0, fm, f1) = (hold0[i], holds[0][i], holds[1][i]);
+                    let fb = self.breakaway[i];
+                    if fm.abs() <= fb && f1.abs() <= fb && {
+                        // No interior extremum beyond the level either.
+                        let (b, a) = (-3.0 * f0 + 4.0 * fm - f1, 2.0 * f0 - 4.0 * fm + 2.0 * f1);
+                        let s = if a != 0.0 { -b / (2.0 * a) } else { -1.0 };
+                        !(0.0..1.0).contains(&s) || (f0 + s * (b + s * a)).abs() <= fb
+                    } {
+                        None
+                    } else {
+                        let b = -3.0 * f0 + 4.0 * fm - f1;
+                        let a = 2.0 * f0 - 4.0 * fm + 2.0 * f1;
+                        let up = earliest_root(&[fb - f0, -b, -a, 0.0]);
+                        let down = earliest_root(&[fb + f0, b, a, 0.0]);
+                        Some(if up <= down { (up, 1.0) } else { (down, -1.0) })
+                    }
+                };
+                if let Some((s, dir)) = hit {
+                    if first.is_none_or(|(s0, _, _)| s < s0) {
+                        first = Some((s, i, dir));
+                    }
+                }
+            }
+            let Some((s, i, dir)) = first else {
+                x = x1;
+                trig = trig1;
+                break;
+            };
+            n_events += 1;
+            if s >= 1.0 {
+                // At the very end of the step: take it, then switch.
+                x = x1;
+                trig = trig1;
+            } else {
+                let mut tau = s * h;
+                let mut scratch = [[0.0; 3]; 2];
+                let (mut xe, mut te, _) =
+                    self.rk4_modes(t, &x, &trig, &k1, tau, u, ideal, &mut scratch);
+                if self.modes[i] != 0.0 {
+                    // Newton on the rate (slope from the interpolant):
+                    // the located zero to a residual far below the step's
+                    // own error, so that the stop costs no accuracy.
+                    let (m, c) = (self.modes[i], slip_poly[i]);
+                    let tol = 1e-12 * (1.0 + x[9 + i].abs());
+                    for _ in 0..3 {
+                        let r = m * xe[9 + i];
+                        let sn = tau / h;
+                        let slope = (c[1] + sn * (2.0 * c[2] + sn * 3.0 * c[3])) / h;
+                        if r.abs() <= tol || slope >= 0.0 {
+                            break;
+                        }
+                        tau = (tau - r / slope).clamp(0.0, h);
+                        (xe, te, _) =
+                            self.rk4_modes(t, &x, &trig, &k1, tau, u, ideal, &mut scratch);
+                    }
+                }
+                x = xe;
+                trig = te;
+                done += tau;
+            }
+            if self.modes[i] != 0.0 {
+                // The rate reached zero: the joint sticks (released at the
+                // next evaluation if holding it needs more than breakaway).
+                x[9 + i] = 0.0;
+                self.modes[i] = 0.0;
+            } else {
+                self.modes[i] = dir;
+            }
+            if s >= 1.0 || done >= h_total {
+                break;
+            }
+        }
+        self.x = x;
+        self.trig = trig;
+        self.events += n_events as u64;
+        n_events > 0
     }
 
     /// Integrates one period under `u`.
@@ -459,13 +862,102 @@ impl SimPlant {
                 self.x[6 + i] = target[i];
                 self.x[9 + i] += dv2[i];
             }
+            // Bounded friction cannot hold against an impulse: every joint
+            // the impulse moved slips the way it moves.
+            self.modes_from_rates(false);
         }
-        let x0 = self.x;
-        self.rk4(&x0, u, ideal, self.substeps);
+        match self.coulomb {
+            CoulombScheme::FixedStep => {
+                let x0 = self.x;
+                self.rk4(&x0, u, ideal, self.substeps);
+            }
+            CoulombScheme::Events => {
+                if self.steps % TRIG_RESYNC_PERIODS == 0 {
+                    self.trig = self.trig_of(&self.x);
+                }
+                let h = self.period_s / self.substeps as f64;
+                let mut any = false;
+                for k in 0..self.substeps {
+                    any |= self.event_step(self.time_s + k as f64 * h, h, u, ideal);
+                }
+                self.event_periods += any as u64;
+            }
+        }
         self.steps += 1;
         self.time_s = self.steps as f64 * self.period_s;
         self.last_actuation = *u;
     }
+}
+
+/// `exp(−v)` for `v ≥ 0`, continued smoothly and boundedly for `v < 0`
+/// (where an RK4 stage of a slipping joint may look past zero before its
+/// step is retaken): the cubic Taylor polynomial `1 − v + v²/2 − v³/6`
+/// (C³ at 0) down to `v = −1`, then its tangent, held constant from −2.
+#[inline]
+fn branch_exp(v: f64) -> f64 {
+    if v >= 0.0 {
+        (-v).exp()
+    } else if v >= -1.0 {
+        1.0 - v * (1.0 - v * (0.5 - v * (1.0 / 6.0)))
+    } else if v >= -2.0 {
+        8.0 / 3.0 - 2.5 * (v + 1.0)
+    } else {
+        31.0 / 6.0
+    }
+}
+
+/// `Δ2_i` on the branch `m = ±1` (sign fixed, continued past zero):
+/// `scale·gain_i·m·(offset_i + exp(−m θ̇_i)) + b_i θ̇_i`.
+#[inline]
+fn branch_torque(f: &ArmFriction, i: usize, m: f64, w: f64) -> f64 {
+    f.scale * f.gain[i] * m * (f.offset[i] + branch_exp(m * w)) + f.viscous[i] * w
+}
+
+/// The earliest root in `(0, 1]` of `c0 + c1 s + c2 s² + c3 s³` with
+/// `c0 > 0` (1 when there is none: the caller found a sign change or a
+/// level reached at the end). Monotone pieces between the critical
+/// points, then bisection to full precision.
+fn earliest_root(c: &[f64; 4]) -> f64 {
+    let p = |s: f64| c[0] + s * (c[1] + s * (c[2] + s * c[3]));
+    // Critical points: c1 + 2 c2 s + 3 c3 s² = 0.
+    let mut cuts = [1.0f64; 3];
+    let (qa, qb, qc) = (3.0 * c[3], 2.0 * c[2], c[1]);
+    if qa != 0.0 {
+        let disc = qb * qb - 4.0 * qa * qc;
+        if disc >= 0.0 {
+            let r = disc.sqrt();
+            cuts[0] = (-qb - r) / (2.0 * qa);
+            cuts[1] = (-qb + r) / (2.0 * qa);
+        }
+    } else if qb != 0.0 {
+        cuts[0] = -qc / qb;
+    }
+    for v in cuts.iter_mut() {
+        if !(*v > 0.0 && *v < 1.0) {
+            *v = 1.0;
+        }
+    }
+    cuts.sort_by(f64::total_cmp);
+    let mut lo = 0.0;
+    for &hi in &cuts {
+        if p(hi) <= 0.0 {
+            let (mut a, mut b) = (lo, hi);
+            for _ in 0..60 {
+                let m = 0.5 * (a + b);
+                if m <= a || m >= b {
+                    break;
+                }
+                if p(m) > 0.0 {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            return b;
+        }
+        lo = hi;
+    }
+    1.0
 }
 
 #[cfg(test)]
@@ -759,16 +1251,22 @@ mod tests {
         (out, sum_sq.map(|v| (v / n as f64).sqrt()))
     }
 
+    fn with_scheme(s: &Scenario, coulomb: CoulombScheme, substeps: usize) -> Scenario {
+        let mut s = s.clone();
+        s.plant.coulomb = coulomb;
+        s.plant.substeps = substeps;
+        s
+    }
+
     #[test]
     fn one_rk4_step_matches_a_fine_integration() {
         // The default (one RK4 step per 1 ms period) against 256 substeps,
         // over 20 s of the paper scenario's CTC closed loop.
         //
-        // Smooth dynamics (d2 kept, no Coulomb term): RK4 is fourth order
-        // (measured: 4 substeps are 4⁴ times closer than 1). The largest
-        // difference falls in the start-up transient, when the platform
-        // servo accelerates at ~4000 m/s² against an arm 1 rad off its
-        // trajectory; after settling it is tiny.
+        // Smooth dynamics (d2 kept, no Coulomb term): RK4 is fourth order.
+        // The largest difference falls in the start-up transient, when the
+        // platform servo accelerates at ~4000 m/s² against an arm 1 rad off
+        // its trajectory; after settling it is tiny.
         let mut smooth = Scenario::paper();
         smooth.plant.friction = ArmFriction::none();
         let (coarse, _) = closed_loop_arm(&smooth, 1, 20.0);
@@ -790,25 +1288,279 @@ mod tests {
             "smooth, t ≥ 10 s: {} rad",
             diff(10_000)
         );
-        // With the paper's Coulomb term, sgn(θ̇) switches inside steps (under
-        // CTC an arm rate changes sign in almost every period: stick-slip
-        // chatter), and every fixed-step method drops to first order there.
-        // What the simulator reports — the RMS tracking error after settling
-        // — agrees within 10% (measured 6% on θ1; the former default of 4
-        // substeps is first order there too).
+        // With the paper's Coulomb term (under CTC an arm rate changes sign
+        // in almost every period: stick-slip chatter), the event scheme
+        // keeps the RMS tracking error of one step per period within 1e-4
+        // (relative) of 256 steps.
         let paper = Scenario::paper();
         let (_, rms_coarse) = closed_loop_arm(&paper, 1, 20.0);
         let (_, rms_fine) = closed_loop_arm(&paper, 256, 20.0);
         for i in 0..3 {
             let rel = (rms_coarse[i] / rms_fine[i] - 1.0).abs();
             assert!(
-                rel < 0.10,
-                "θ{}: RMS {} vs {} (fine)",
+                rel < 1e-4,
+                "events, θ{}: RMS {} vs {} (fine)",
                 i + 1,
                 rms_coarse[i],
                 rms_fine[i]
             );
         }
+        // The former scheme (sgn(θ̇) at every stage) is first order across
+        // each switch: within 10% only, against both fine integrations.
+        let fixed = with_scheme(&paper, CoulombScheme::FixedStep, 1);
+        let (_, rms_fixed) = closed_loop_arm(&fixed, 1, 20.0);
+        let fixed_fine = with_scheme(&paper, CoulombScheme::FixedStep, 256);
+        let (_, rms_fixed_fine) = closed_loop_arm(&fixed_fine, 256, 20.0);
+        for i in 0..3 {
+            for reference in [rms_fine[i], rms_fixed_fine[i]] {
+                let rel = (rms_fixed[i] / reference - 1.0).abs();
+                assert!(
+                    rel < 0.10,
+                    "fixed, θ{}: {} vs {reference}",
+                    i + 1,
+                    rms_fixed[i]
+                );
+            }
+            // The two fine integrations agree with each other.
+            let rel = (rms_fixed_fine[i] / rms_fine[i] - 1.0).abs();
+            assert!(
+                rel < 0.01,
+                "θ{}: {} vs {}",
+                i + 1,
+                rms_fixed_fine[i],
+                rms_fine[i]
+            );
+        }
+    }
+
+    /// The paper plant on a still platform, at rest, without disturbance.
+    fn resting(coulomb: CoulombScheme, substeps: usize) -> Scenario {
+        let mut s = Scenario::paper();
+        s.plant.disturbance = Disturbance::none();
+        s.initial.qd = [0.0; 6];
+        with_scheme(&s, coulomb, substeps)
+    }
+
+    #[test]
+    fn a_torque_below_breakaway_holds_the_arm_exactly_still() {
+        let f = ArmFriction::paper();
+        let level: [f64; 3] = core::array::from_fn(|i| f.scale * f.gain[i] * (f.offset[i] + 1.0));
+        for (l, want) in level.iter().zip([3.75, 1.95, 1.2]) {
+            assert!((l - want).abs() < 1e-12, "{level:?}");
+        }
+        let u = Actuation {
+            wheel_rate: [0.0; 6],
+            arm_torque: [0.9 * level[0], -0.9 * level[1], 0.9 * level[2]],
+        };
+        let mut p = sensed(&resting(CoulombScheme::Events, 1));
+        let q0 = p.q();
+        for _ in 0..5000 {
+            p.step(&u);
+            assert_eq!(p.q(), q0);
+            assert_eq!(p.qd(), [0.0; 6]);
+        }
+        assert_eq!(p.event_periods(), 0);
+        // The former scheme creeps: sgn(0) = 0 at the first stage lets the
+        // torque accelerate the arm, and the rate then chatters about zero.
+        let mut p = sensed(&resting(CoulombScheme::FixedStep, 1));
+        for _ in 0..5000 {
+            p.step(&u);
+        }
+        let drift = (0..3)
+            .map(|i| (p.q()[3 + i] - q0[3 + i]).abs())
+            .fold(0.0, f64::max);
+        assert!(drift > 1e-4, "fixed step: drift {drift} rad");
+    }
+
+    #[test]
+    fn a_stuck_joint_breaks_away_when_its_load_reaches_the_level() {
+        // Joint 3 at rest under d3 = 2.4 sin t and no torque: the holding
+        // torque is −d3, which reaches the breakaway level 1.2 N·m at
+        // t* = asin(0.5) = π/6, inside period 523.
+        let mut s = resting(CoulombScheme::Events, 1);
+        s.plant.disturbance.amplitude = [0.0, 0.0, 2.4];
+        s.plant.disturbance.omega = 1.0;
+        let t_star = PI / 6.0;
+        let k_star = (t_star / s.period_s) as usize;
+        assert_eq!(k_star, 523);
+        let mut p = sensed(&s);
+        let mut fine = sensed(&with_scheme(&s, CoulombScheme::Events, 64));
+        let q0 = p.q();
+        let mut worst: f64 = 0.0;
+        for k in 0..700 {
+            p.step(&Actuation::SAFE);
+            fine.step(&Actuation::SAFE);
+            if k < k_star {
+                assert_eq!(p.q(), q0, "k={k}");
+                assert_eq!(p.qd(), [0.0; 6], "k={k}");
+            } else {
+                // Slipping backwards (the holding torque −d3 is negative).
+                assert!(p.qd()[5] < 0.0, "k={k}: {:?}", p.qd());
+            }
+            // At the located time: the rate at the end of each period as
+            // the 64-step integration has it.
+            let e = (p.qd()[5] - fine.qd()[5]).abs();
+            worst = worst.max(e);
+        }
+        eprintln!("breakaway: rate, 1 event step vs 64: {worst:e} rad/s");
+        assert!(worst < 1e-7, "{worst}");
+        // Joint 3's breakaway, then joint 2's (its reaction to joint 3).
+        assert_eq!(p.events(), 2);
+        assert_eq!(fine.events(), 2);
+    }
+
+    /// Open-loop torques that make every arm joint slip, stop, stick and
+    /// break away repeatedly; the arm angles of each period.
+    fn stick_slip_run(s: &Scenario) -> (Vec<[f64; 3]>, u64) {
+        let mut p = sensed(s);
+        let mut out = Vec::new();
+        for k in 0..1500 {
+            let t = k as f64 * s.period_s;
+            let w = 2.0 * PI * 1.5 * t;
+            p.step(&Actuation {
+                wheel_rate: [0.0; 6],
+                arm_torque: [6.0 * w.sin(), 3.5 * (1.3 * w).cos(), 2.0 * (0.7 * w).sin()],
+            });
+            out.push([p.q()[3], p.q()[4], p.q()[5]]);
+        }
+        (out, p.events())
+    }
+
+    #[test]
+    fn one_event_step_matches_64_through_slips_stops_and_breakaways() {
+        let base = resting(CoulombScheme::Events, 1);
+        let max_diff = |a: &[[f64; 3]], b: &[[f64; 3]]| {
+            a.iter()
+                .zip(b)
+                .flat_map(|(x, y)| (0..3).map(move |i| (x[i] - y[i]).abs()))
+                .fold(0.0, f64::max)
+        };
+        let (one, events) = stick_slip_run(&base);
+        let (fine, fine_events) = stick_slip_run(&with_scheme(&base, CoulombScheme::Events, 64));
+        let (fixed, _) = stick_slip_run(&with_scheme(&base, CoulombScheme::FixedStep, 1));
+        assert!(events >= 12, "{events} events");
+        assert_eq!(events, fine_events);
+        let (d_events, d_fixed) = (max_diff(&one, &fine), max_diff(&fixed, &fine));
+        assert!(d_events < 1e-5, "1 event step vs 64: {d_events} rad");
+        assert!(
+            d_fixed > 1e4 * d_events,
+            "1 fixed step vs 64 event steps: {d_fixed} rad"
+        );
+        // Fourth order through all the switches: each halving of the step
+        // divides the difference by about 2⁴.
+        let e: Vec<f64> = [2usize, 4, 8]
+            .iter()
+            .map(|&n| {
+                max_diff(
+                    &stick_slip_run(&with_scheme(&base, CoulombScheme::Events, n)).0,
+                    &fine,
+                )
+            })
+            .collect();
+        eprintln!("1 fixed step {d_fixed:e}, event steps 1/2/4/8 vs 64: {d_events:e} {e:?}");
+        assert!(
+            e[0] / e[1] > 10.0 && e[1] / e[2] > 10.0,
+            "{d_events:e} {e:?}"
+        );
+        // The motion is a real one (each joint moved).
+        for i in 0..3 {
+            let span = one.iter().map(|q| q[i]).fold(f64::NEG_INFINITY, f64::max)
+                - one.iter().map(|q| q[i]).fold(f64::INFINITY, f64::min);
+            assert!(span > 0.05, "θ{}: span {span}", i + 1);
+        }
+    }
+
+    #[test]
+    fn the_branch_beyond_zero_is_smooth_and_bounded() {
+        // exp(−v) and its continuation agree in value and three derivatives
+        // at 0 (the fourth jumps from 1 to 0).
+        let h = 1e-3;
+        let d = |f: &dyn Fn(f64) -> f64, n: usize| -> f64 {
+            // n-th one-sided derivative at 0 by finite differences.
+            match n {
+                1 => (f(h) - f(0.0)) / h,
+                2 => (f(2.0 * h) - 2.0 * f(h) + f(0.0)) / (h * h),
+                _ => (f(3.0 * h) - 3.0 * f(2.0 * h) + 3.0 * f(h) - f(0.0)) / (h * h * h),
+            }
+        };
+        let right = |v: f64| branch_exp(v);
+        let left = |v: f64| branch_exp(-v);
+        assert_eq!(branch_exp(0.0), 1.0);
+        for n in 1..=3 {
+            // Left derivatives mirror: (−1)ⁿ times d/d(−v).
+            let (r, l) = (
+                d(&right, n),
+                if n % 2 == 1 {
+                    -d(&left, n)
+                } else {
+                    d(&left, n)
+                },
+            );
+            assert!((r - l).abs() < 2e-2, "derivative {n}: {r} vs {l}");
+        }
+        // Continuous at the joins, monotone and bounded beyond.
+        for v in [-1.0f64, -2.0] {
+            assert!((branch_exp(v - 1e-12) - branch_exp(v + 1e-12)).abs() < 1e-10);
+        }
+        let mut prev = branch_exp(0.0);
+        for k in 1..1000 {
+            let v = -0.01 * k as f64;
+            let e = branch_exp(v);
+            assert!(e >= prev && e <= 31.0 / 6.0 + 1e-12, "v={v}: {e}");
+            prev = e;
+        }
+        assert_eq!(branch_exp(-1e300), 31.0 / 6.0);
+        assert!(branch_exp(f64::MAX).is_finite());
+    }
+
+    #[test]
+    fn carried_trig_stays_within_1e_14() {
+        for d in (-1000..=1000).map(|k| k as f64 * TRIG_CARRY_MAX / 1000.0) {
+            let (s, c) = small_sin_cos(d);
+            let (s0, c0) = d.sin_cos();
+            assert!((s - s0).abs() <= 2e-17 && (c - c0).abs() <= 1.2e-16, "{d}");
+        }
+        // Platform and arm driven hard from the paper's initial state (the
+        // start-up transient included): the carried values against sin_cos
+        // of the state after every period.
+        let mut p = sensed(&Scenario::paper());
+        let mut worst: f64 = 0.0;
+        let mut largest: f64 = 0.0;
+        for k in 0..20_000 {
+            let w = 2.0 * PI * 0.5 * k as f64 * 1e-3;
+            p.step(&Actuation {
+                wheel_rate: PUSH.wheel_rate,
+                arm_torque: [6.0 * w.sin(), 3.5 * (1.3 * w).cos(), 2.0 * (0.7 * w).sin()],
+            });
+            // Relative to the angle: sin_cos of a stored angle of 300 rad
+            // is itself uncertain by its rounding, ulp(300) = 5.7e-14.
+            let exact = p.trig_of(&p.x);
+            let psi = p.model.angle_terms(&Vector6::from(p.q()));
+            let angles = [
+                p.x[2], p.x[13], p.x[15], p.x[17], psi[0], psi[1], psi[2], psi[3],
+            ];
+            for ((a, b), v) in p.trig.iter().zip(&exact).zip(angles) {
+                let e = (a.0 - b.0).abs().max((a.1 - b.1).abs());
+                worst = worst.max(e / v.abs().max(1.0));
+                largest = largest.max(v.abs());
+            }
+        }
+        eprintln!(
+            "carried trig: worst {worst:e} (relative to max(1, |angle|)), largest angle {largest}"
+        );
+        assert!(largest > 100.0, "angles far from zero were carried too");
+        assert!(worst < 1e-14, "{worst}");
+        assert!(worst > 0.0, "the values were carried, not recomputed");
+    }
+
+    #[test]
+    fn earliest_root_finds_the_first_of_several() {
+        // (s − 0.2)(s − 0.5)(s − 0.9), negated so that it is positive at 0.
+        let c = [0.09, -(0.1 + 0.18 + 0.45), 1.6, -1.0];
+        assert!((earliest_root(&c) - 0.2).abs() < 1e-15);
+        // A quadratic touching down late, and none at all.
+        assert!((earliest_root(&[0.25, -1.0, 1.0, 0.0]) - 0.5).abs() < 1e-7);
+        assert_eq!(earliest_root(&[1.0, 0.0, 0.0, 0.0]), 1.0);
     }
 
     #[test]

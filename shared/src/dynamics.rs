@@ -166,14 +166,34 @@ impl Model {
 
     /// Fills `u(ψ_t)`, `u⊥(ψ_t)` and the link Jacobians.
     fn kinematics(&self, q: &Vector6<f64>, d: &mut ModelData) {
-        let psi = [
+        let psi = self.angle_terms(q);
+        self.kinematics_sin_cos(
+            &[
+                psi[0].sin_cos(),
+                psi[1].sin_cos(),
+                psi[2].sin_cos(),
+                psi[3].sin_cos(),
+            ],
+            d,
+        );
+    }
+
+    /// The angle terms `ψ = [θb + atan2(a_y, a_x), θb + θ1, θb + θ1 + θ2,
+    /// θb + θ1 + θ2 + θ3]` whose sines and cosines the model needs.
+    #[inline]
+    pub fn angle_terms(&self, q: &Vector6<f64>) -> [f64; 4] {
+        [
             q[2] + self.mount_angle,
             q[2] + q[3],
             q[2] + q[3] + q[4],
             q[2] + q[3] + q[4] + q[5],
-        ];
+        ]
+    }
+
+    /// [`Model::kinematics`] from `(sin ψ_t, cos ψ_t)` of [`Model::angle_terms`].
+    fn kinematics_sin_cos(&self, sc: &[(f64, f64); 4], d: &mut ModelData) {
         for t in 0..4 {
-            let (s, c) = psi[t].sin_cos();
+            let (s, c) = sc[t];
             d.u[t] = Vector2::new(c, s);
             d.up[t] = Vector2::new(-s, c);
         }
@@ -316,6 +336,29 @@ impl Model {
         d: &mut ModelData,
     ) -> (SMatrix<f64, 3, 6>, nalgebra::Vector3<f64>) {
         self.kinematics(q, d);
+        self.arm_rows_of_kinematics(qd, d)
+    }
+
+    /// [`Model::arm_rows_mut`] from `(sin ψ_t, cos ψ_t)` of the angle terms
+    /// [`Model::angle_terms`] (for a caller that has them already; the same
+    /// result as `arm_rows_mut` given the same values).
+    ///
+    /// Real-time safe: no allocation.
+    pub fn arm_rows_sin_cos_mut(
+        &self,
+        sc: &[(f64, f64); 4],
+        qd: &Vector6<f64>,
+        d: &mut ModelData,
+    ) -> (SMatrix<f64, 3, 6>, nalgebra::Vector3<f64>) {
+        self.kinematics_sin_cos(sc, d);
+        self.arm_rows_of_kinematics(qd, d)
+    }
+
+    fn arm_rows_of_kinematics(
+        &self,
+        qd: &Vector6<f64>,
+        d: &mut ModelData,
+    ) -> (SMatrix<f64, 3, 6>, nalgebra::Vector3<f64>) {
         let acc = self.velocity_accelerations(qd, d);
         let mut rows = self.m_const.fixed_view::<3, 6>(3, 0).into_owned();
         let mut bias = nalgebra::Vector3::zeros();

@@ -57,12 +57,29 @@ pub fn steering_angles(zeta: &[f64; 6]) -> [f64; 3] {
 pub fn wheel_jacobian(w: &WheelParams, theta_b: f64, eta: &[f64; 3]) -> WheelJacobian {
     // β_i = η_i + α_i + θb: sin/cos by the addition formulas from those of
     // η_i and of θb + α_i (constant α_i), four sin_cos calls instead of six.
-    let (st, ct) = theta_b.sin_cos();
+    wheel_jacobian_sin_cos(
+        w,
+        theta_b.sin_cos(),
+        &[eta[0].sin_cos(), eta[1].sin_cos(), eta[2].sin_cos()],
+    )
+}
+
+/// [`wheel_jacobian`] from `(sin, cos)` of `θb` and of the steering angles
+/// `η_i` (for a caller that has them already).
+///
+/// Real-time safe: no allocation.
+#[inline]
+pub fn wheel_jacobian_sin_cos(
+    w: &WheelParams,
+    theta_b: (f64, f64),
+    eta: &[(f64, f64); 3],
+) -> WheelJacobian {
+    let (st, ct) = theta_b;
     let mut j = WheelJacobian::zeros();
     for i in 0..3 {
         let (sa, ca) = (ALPHA_SIN[i], ALPHA_COS[i]);
         let (sta, cta) = (st * ca + ct * sa, ct * ca - st * sa);
-        let (se, ce) = eta[i].sin_cos();
+        let (se, ce) = eta[i];
         let (sb, cb) = (se * cta + ce * sta, ce * cta - se * sta);
         j[(2 * i, 0)] = -cb / w.r;
         j[(2 * i, 1)] = -sb / w.r;

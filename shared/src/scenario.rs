@@ -594,6 +594,22 @@ pub enum ServoModel {
     FirstOrder,
 }
 
+/// How the simulator integrates the arm's Coulomb friction `sgn(θ̇)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CoulombScheme {
+    /// Stick–slip modes with event location (Filippov): each joint slips on
+    /// one smooth branch of `Δ2` or sticks with the holding torque; a step
+    /// in which a rate crosses zero or a holding torque reaches breakaway is
+    /// retaken to that instant and the mode switched, so every step is
+    /// smooth and RK4 stays fourth order.
+    #[default]
+    Events,
+    /// `sgn(θ̇)` evaluated at every RK4 stage (the former scheme; first
+    /// order across each switch). Kept for comparison.
+    FixedStep,
+}
+
 /// How the simulated drives report joint and wheel rates.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -731,10 +747,14 @@ pub struct PlantSpec {
     /// Bandwidth of the first-order platform servo [Hz] (default 20); finite, 0.1..=1000.
     #[serde(default = "PlantSpec::default_bandwidth")]
     pub servo_bandwidth_hz: f64,
-    /// RK4 substeps within each command hold (default 1, i.e. one 1 ms step at
-    /// 1 kHz; the accuracy test compares it with 256); 1..=1000.
+    /// RK4 steps within each command hold (default 1, i.e. one 1 ms step at
+    /// 1 kHz; the accuracy tests compare it with 64 and 256); 1..=1000.
     #[serde(default = "PlantSpec::default_substeps")]
     pub substeps: usize,
+    /// Integration of the Coulomb term: `"events"` (default, stick–slip
+    /// event location) or `"fixed_step"` (the former scheme).
+    #[serde(default)]
+    pub coulomb: CoulombScheme,
     /// Sensor models (default ideal).
     #[serde(default)]
     pub sensors: SensorSpec,
@@ -766,6 +786,7 @@ impl PlantSpec {
             servo: Self::default_servo(),
             servo_bandwidth_hz: Self::default_bandwidth(),
             substeps: Self::default_substeps(),
+            coulomb: CoulombScheme::Events,
             sensors: SensorSpec::ideal(),
             actuators: ActuatorSpec::ideal(),
         }
@@ -1207,6 +1228,28 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("symmetric"));
+    }
+
+    #[test]
+    fn coulomb_scheme_defaults_to_events_and_bad_values_are_named() {
+        let base =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/paper.toml"))
+                .unwrap();
+        let s = Scenario::from_toml_str(&base, "paper.toml").unwrap();
+        assert_eq!(s.plant.coulomb, CoulombScheme::Events);
+        let without = base.replace("coulomb = \"events\"", "");
+        assert_ne!(without, base, "config/paper.toml names the scheme");
+        let s = Scenario::from_toml_str(&without, "x").unwrap();
+        assert_eq!(s.plant.coulomb, CoulombScheme::Events);
+        let fixed = base.replace("coulomb = \"events\"", "coulomb = \"fixed_step\"");
+        let s = Scenario::from_toml_str(&fixed, "x").unwrap();
+        assert_eq!(s.plant.coulomb, CoulombScheme::FixedStep);
+        let bad = base.replace("coulomb = \"events\"", "coulomb = \"exact\"");
+        let e = Scenario::from_toml_str(&bad, "x").unwrap_err().to_string();
+        assert!(
+            e.contains("coulomb") && e.contains("events") && e.contains("fixed_step"),
+            "{e}"
+        );
     }
 
     #[test]
