@@ -142,11 +142,41 @@ const TRIG_CARRY_MAX: f64 = 0.0625;
 /// (the first omitted terms, `δ¹¹/11!` and `δ¹²/12!`, are below 10⁻²⁰).
 #[inline]
 fn small_sin_cos(d: f64) -> (f64, f64) {
+    const S: [f64; 4] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0, 1.0 / 362_880.0];
+    const C: [f64; 5] = [
+        -0.5,
+        1.0 / 24.0,
+        -1.0 / 720.0,
+        1.0 / 40_320.0,
+        -1.0 / 3_628_800.0,
+    ];
     let d2 = d * d;
-    let s = d * (1.0 - d2 / 6.0 * (1.0 - d2 / 20.0 * (1.0 - d2 / 42.0 * (1.0 - d2 / 72.0))));
-    let c = 1.0
-        - d2 / 2.0 * (1.0 - d2 / 12.0 * (1.0 - d2 / 30.0 * (1.0 - d2 / 56.0 * (1.0 - d2 / 90.0))));
+    let s = d + d * d2 * (S[0] + d2 * (S[1] + d2 * (S[2] + d2 * S[3])));
+    let c = 1.0 + d2 * (C[0] + d2 * (C[1] + d2 * (C[2] + d2 * (C[3] + d2 * C[4]))));
     (s, c)
+}
+
+/// `exp(−x)` for `|x| ≤ TRIG_CARRY_MAX` by its Taylor polynomial (the first
+/// omitted term, `x¹¹/11!`, is below 10⁻²⁰).
+#[inline]
+fn small_exp_neg(x: f64) -> f64 {
+    const E: [f64; 10] = [
+        -1.0,
+        1.0 / 2.0,
+        -1.0 / 6.0,
+        1.0 / 24.0,
+        -1.0 / 120.0,
+        1.0 / 720.0,
+        -1.0 / 5040.0,
+        1.0 / 40_320.0,
+        -1.0 / 362_880.0,
+        1.0 / 3_628_800.0,
+    ];
+    let mut acc = E[9];
+    for &c in E[..9].iter().rev() {
+        acc = c + x * acc;
+    }
+    1.0 + x * acc
 }
 
 /// The increments of the [`Trig`] angles for a state increment `d`.
@@ -206,6 +236,12 @@ pub struct SimPlant {
     modes: [f64; 3],
     /// [`Trig`] of `x` (event scheme).
     trig: Trig,
+    /// `(θ̇_i, exp(−|θ̇_i|))` at the start of the current step (event
+    /// scheme): the stages' `exp` by `exp(−|θ̇0|) · exp(−m (θ̇ − θ̇0))`.
+    exp_base: [(f64, f64); 3],
+    /// The last two disturbance evaluations `(t, d2(t))` (two stages of
+    /// each RK4 step share the midpoint).
+    dist_memo: [(f64, [f64; 3]); 2],
     /// Mode switches located so far, and periods that had one.
     events: u64,
     event_periods: u64,
@@ -267,6 +303,8 @@ impl SimPlant {
             }),
             modes: [1.0; 3],
             trig: [(0.0, 1.0); 8],
+            exp_base: [(0.0, 1.0); 3],
+            dist_memo: [(f64::NAN, [0.0; 3]); 2],
             events: 0,
             event_periods: 0,
             period_s,
@@ -287,16 +325,25 @@ impl SimPlant {
         // Before the first period every delayed slot holds the initial
         // sample, whose rates are the true ones (no previous angle to
         // difference against).
-        let first = plant.sample(None);
-        plant.samples = [first; DELAY_SLOTS];
         plant.modes_from_rates(true);
         plant.trig = plant.trig_of(&plant.x);
+        let first = plant.sample(None);
+        plant.samples = [first; DELAY_SLOTS];
         Ok(plant)
     }
 
     /// The true wheel rates `ζ̇ = J0 q̇1`.
     fn true_wheel_rates(&self) -> [f64; 6] {
-        (self.j0(&self.x) * Vector3::new(self.x[6], self.x[7], self.x[8])).into()
+        let j0 = match self.coulomb {
+            // The carried sin/cos of the current state.
+            CoulombScheme::Events => wheel_jacobian_sin_cos(
+                &self.wheels,
+                self.trig[0],
+                &[self.trig[1], self.trig[2], self.trig[3]],
+            ),
+            CoulombScheme::FixedStep => self.j0(&self.x),
+        };
+        (j0 * Vector3::new(self.x[6], self.x[7], self.x[8])).into()
     }
 
     /// One sensor sample of the current state; `prev` is the previous
@@ -532,9 +579,32 @@ impl SimPlant {
         let fr = if fixed {
             self.friction.torque(&w)
         } else {
-            core::array::from_fn(|i| branch_torque(&self.friction, i, self.modes[i], w[i]))
+            core::array::from_fn(|i| {
+                let m = self.modes[i];
+                let v = m * w[i];
+                let (w0, e0) = self.exp_base[i];
+                let d = w[i] - w0;
+                // exp(−v) from the step's start value when it applies.
+                let e = if v >= 0.0 && m * w0 >= 0.0 && d.abs() <= TRIG_CARRY_MAX {
+                    e0 * small_exp_neg(m * d)
+                } else {
+                    branch_exp(v)
+                };
+                let f = &self.friction;
+                f.scale * f.gain[i] * m * (f.offset[i] + e) + f.viscous[i] * w[i]
+            })
         };
-        let di = self.disturbance.torque(t);
+        let di = if fixed {
+            self.disturbance.torque(t)
+        } else if self.dist_memo[0].0 == t {
+            self.dist_memo[0].1
+        } else if self.dist_memo[1].0 == t {
+            self.dist_memo[1].1
+        } else {
+            let d = self.disturbance.torque(t);
+            self.dist_memo = [(t, d), self.dist_memo[0]];
+            d
+        };
         if fixed {
             // The former expression, term for term (bit-identical results).
             let rhs =
@@ -721,6 +791,10 @@ impl SimPlant {
                     self.modes[i] = -self.modes[i];
                 }
             }
+            for i in 0..3 {
+                let w = x[9 + i];
+                self.exp_base[i] = (w, (-w.abs()).exp());
+            }
             let mut k1 = self.deriv(t, &x, &trig, u, ideal, false, &mut hold0);
             if n_events < MAX_EVENTS
                 && self.release_stuck(t, &x, &trig, u, ideal, &mut k1, &mut hold0)
@@ -904,13 +978,6 @@ fn branch_exp(v: f64) -> f64 {
     } else {
         31.0 / 6.0
     }
-}
-
-/// `Δ2_i` on the branch `m = ±1` (sign fixed, continued past zero):
-/// `scale·gain_i·m·(offset_i + exp(−m θ̇_i)) + b_i θ̇_i`.
-#[inline]
-fn branch_torque(f: &ArmFriction, i: usize, m: f64, w: f64) -> f64 {
-    f.scale * f.gain[i] * m * (f.offset[i] + branch_exp(m * w)) + f.viscous[i] * w
 }
 
 /// The earliest root in `(0, 1]` of `c0 + c1 s + c2 s² + c3 s³` with
@@ -1519,6 +1586,8 @@ mod tests {
             let (s, c) = small_sin_cos(d);
             let (s0, c0) = d.sin_cos();
             assert!((s - s0).abs() <= 2e-17 && (c - c0).abs() <= 1.2e-16, "{d}");
+            let e = small_exp_neg(d);
+            assert!((e - (-d).exp()).abs() <= 2.3e-16, "{d}");
         }
         // Platform and arm driven hard from the paper's initial state (the
         // start-up transient included): the carried values against sin_cos

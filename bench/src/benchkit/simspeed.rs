@@ -3,10 +3,12 @@
 //! robot, by wall clock and by the thread's CPU time (the latter does not
 //! count time the thread waited for a core on a shared machine). The
 //! baseline, measured in the same run, is the former integrator setting
-//! (RK4 with 4 substeps per period); the speed-up is the ratio of CPU times.
+//! (RK4 with 4 substeps per period, `sgn(θ̇)` at every stage); the
+//! speed-up is the ratio of CPU times. The former default (one such step)
+//! is measured too, for the cost of the stick–slip event scheme.
 
 use omm_bench::simrun::{self, SimOptions};
-use omm_shared::scenario::{ControllerKind, Scenario};
+use omm_shared::scenario::{ControllerKind, CoulombScheme, Scenario};
 use std::fmt::Write as _;
 use std::path::Path;
 use std::time::Instant;
@@ -16,8 +18,10 @@ use std::time::Instant;
 pub struct SimSpeed {
     /// What ran.
     pub label: String,
-    /// RK4 substeps per period.
+    /// RK4 steps per period.
     pub substeps: usize,
+    /// Coulomb scheme (`events` or `fixed_step`).
+    pub coulomb: CoulombScheme,
     /// Simulated time [s].
     pub simulated_s: f64,
     /// Wall-clock time [s].
@@ -61,26 +65,40 @@ fn one(label: &str, s: &Scenario, seconds: f64) -> Result<SimSpeed, String> {
     Ok(SimSpeed {
         label: label.into(),
         substeps: s.plant.substeps,
+        coulomb: s.plant.coulomb,
         simulated_s: seconds,
         wall_s: w0.elapsed().as_secs_f64(),
         cpu_s: thread_cpu_s() - c0,
     })
 }
 
-/// Measures the paper scenario with the default integrator and with the
-/// baseline (4 substeps), and the realistic sensor models, `seconds` of
-/// simulated time each. `realistic` is `config/realistic.toml` when found.
+/// Measures the paper scenario with the default integrator, with the
+/// baseline (4 fixed steps) and the former default (1 fixed step), and the
+/// realistic sensor models, `seconds` of simulated time each. `realistic`
+/// is `config/realistic.toml` when found.
 pub fn measure(seconds: f64, realistic: Option<&Path>) -> Result<Vec<SimSpeed>, String> {
     let paper = Scenario::paper();
     let mut baseline = paper.clone();
     baseline.plant.substeps = 4;
+    baseline.plant.coulomb = CoulombScheme::FixedStep;
+    let mut former = paper.clone();
+    former.plant.coulomb = CoulombScheme::FixedStep;
     let mut out = vec![
         one(
-            "AHC, paper scenario, RK4 × 4 substeps (baseline)",
+            "AHC, paper scenario, RK4 × 4 fixed steps (baseline)",
             &baseline,
             seconds,
         )?,
-        one("AHC, paper scenario, RK4 × 1 (default)", &paper, seconds)?,
+        one(
+            "AHC, paper scenario, RK4 × 1 fixed step (former default)",
+            &former,
+            seconds,
+        )?,
+        one(
+            "AHC, paper scenario, RK4 × 1 with events (default)",
+            &paper,
+            seconds,
+        )?,
     ];
     if let Some(p) = realistic {
         let s = Scenario::from_toml_file(p).map_err(|e| e.to_string())?;
@@ -92,15 +110,19 @@ pub fn measure(seconds: f64, realistic: Option<&Path>) -> Result<Vec<SimSpeed>, 
 /// The Markdown table (speed-up: CPU time against the first row).
 pub fn table(rows: &[SimSpeed]) -> String {
     let mut s = String::from(
-        "| simulation | substeps | × real time (CPU) | × real time (wall) | speed-up vs baseline (CPU) |\n|---|---|---|---|---|\n",
+        "| simulation | steps/period | coulomb | × real time (CPU) | × real time (wall) | speed-up vs baseline (CPU) |\n|---|---|---|---|---|---|\n",
     );
     let base = rows.first().map_or(1.0, |r| r.cpu_s);
     for r in rows {
         writeln!(
             s,
-            "| {} | {} | {:.0} | {:.0} | {:.2} |",
+            "| {} | {} | {} | {:.0} | {:.0} | {:.2} |",
             r.label,
             r.substeps,
+            match r.coulomb {
+                CoulombScheme::Events => "events",
+                CoulombScheme::FixedStep => "fixed_step",
+            },
             r.cpu_factor(),
             r.wall_factor(),
             base / r.cpu_s
