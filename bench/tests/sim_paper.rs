@@ -2,7 +2,7 @@
 
 use omm_bench::simrun::{run, SimOptions, Tracking};
 use omm_shared::scenario::{
-    ArmFriction, ControllerKind, Disturbance, ParamsSpec, Scenario, ServoModel,
+    ArmFriction, ControllerKind, CoulombScheme, Disturbance, ParamsSpec, Scenario, ServoModel,
 };
 
 fn sim(s: &Scenario, kind: ControllerKind, duration_s: f64, sign: f64) -> Tracking {
@@ -123,6 +123,77 @@ fn platform_error_decays_as_e1_dot_equals_minus_kp1_e1() {
                 "t={} axis {i}: {} vs {expect}",
                 r.t,
                 r.error[i]
+            );
+        }
+    }
+}
+
+/// The paper scenario with the given Coulomb scheme and RK4 steps per period.
+fn integrated(coulomb: CoulombScheme, substeps: usize) -> Scenario {
+    let mut s = Scenario::paper();
+    s.plant.coulomb = coulomb;
+    s.plant.substeps = substeps;
+    s
+}
+
+#[test]
+fn ahc_and_ctc_tracking_match_a_fine_integration() {
+    // What the simulator reports (arm RMS after settling, 30 s of the paper
+    // scenario) with the default integrator (one RK4 step per 1 ms period,
+    // stick-slip events located) against 256 steps per period, for both
+    // controllers. Measured (x86-64, this revision), relative to 256 steps:
+    //   events × 1:     AHC 1.4e-3 / 1.7e-3 / 5.0e-4, CTC 1.7e-6 / 2.4e-6 / 1.7e-6
+    //   fixed_step × 1: AHC 1.0e-1 / 5.6e-2 / 1.2e-1, CTC 4.0e-2 / 4.2e-2 / 3.9e-2
+    //   events × 64:    AHC ≤ 1.6e-6, CTC ≤ 4e-11 (the reference has converged)
+    // The tolerances leave about 3× (AHC, whose adaptive loop amplifies the
+    // fourth-order error of smooth stretches) and 40× (CTC) of room for
+    // other compilers and targets. The former default (one step, sgn(θ̇) at
+    // every stage) is first order across each switch: more than 10× further
+    // off than the event scheme on every joint.
+    for (kind, tol) in [(ControllerKind::Ahc, 5e-3), (ControllerKind::Ctc, 1e-4)] {
+        let def = Scenario::paper();
+        assert_eq!(
+            (def.plant.coulomb, def.plant.substeps),
+            (CoulombScheme::Events, 1)
+        );
+        let rms = |s: &Scenario| sim(s, kind, 30.0, -1.0).rms_after_settle;
+        let coarse = rms(&def);
+        let fine = rms(&integrated(CoulombScheme::Events, 256));
+        let mid = rms(&integrated(CoulombScheme::Events, 64));
+        let fixed = rms(&integrated(CoulombScheme::FixedStep, 1));
+        for i in 3..6 {
+            let rel = |x: f64| (x / fine[i] - 1.0).abs();
+            println!(
+                "{kind:?} θ{}: 256 steps {:.6}; events × 1 {:.6} ({:.1e}); fixed_step × 1 {:.6} ({:.1e}); events × 64 ({:.1e})",
+                i - 2,
+                fine[i],
+                coarse[i],
+                rel(coarse[i]),
+                fixed[i],
+                rel(fixed[i]),
+                rel(mid[i])
+            );
+            assert!(
+                rel(mid[i]) < 1e-4,
+                "{kind:?} θ{}: 64 steps {} vs 256 steps {}",
+                i - 2,
+                mid[i],
+                fine[i]
+            );
+            assert!(
+                rel(coarse[i]) < tol,
+                "{kind:?} θ{}: events × 1 RMS {} vs {} (256 steps)",
+                i - 2,
+                coarse[i],
+                fine[i]
+            );
+            assert!(
+                rel(fixed[i]) > 10.0 * rel(coarse[i]),
+                "{kind:?} θ{}: fixed_step × 1 RMS {} is not 10× further from {} than events × 1 ({})",
+                i - 2,
+                fixed[i],
+                fine[i],
+                coarse[i]
             );
         }
     }

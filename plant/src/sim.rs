@@ -1388,6 +1388,16 @@ mod tests {
                     rms_fixed[i]
                 );
             }
+            // And it is far further off than the event scheme.
+            assert!(
+                (rms_fixed[i] / rms_fine[i] - 1.0).abs()
+                    > 10.0 * (rms_coarse[i] / rms_fine[i] - 1.0).abs(),
+                "θ{}: fixed {} vs events {} (fine {})",
+                i + 1,
+                rms_fixed[i],
+                rms_coarse[i],
+                rms_fine[i]
+            );
             // The two fine integrations agree with each other.
             let rel = (rms_fixed_fine[i] / rms_fine[i] - 1.0).abs();
             assert!(
