@@ -85,6 +85,11 @@ pub struct Args {
     /// bench/RESULTS.md (found above the current directory).
     #[arg(long)]
     update_results: bool,
+    /// Only measure the simulator's speed (`sim_speed.md`, `sim_speed.json`
+    /// in --out; `--duration` simulated seconds per row, at least 10) and
+    /// exit: no real-time windows, no SCHED_FIFO, no stress-ng.
+    #[arg(long)]
+    sim_speed_only: bool,
 }
 
 /// Node counts of the scaling measurement (the first is the default, 7).
@@ -1143,6 +1148,12 @@ fn announce(plan: &Plan, per_rotation: usize) {
 /// the report.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let set = Settings::from_args(&args)?;
+    if args.sim_speed_only {
+        std::fs::create_dir_all(&args.out)
+            .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+        benchkit::simspeed::report(&args.out, args.duration).map_err(CliError::msg)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     std::fs::create_dir_all(args.out.join("windows"))
         .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
     // Before measuring for minutes: can the results be written where asked?

@@ -331,3 +331,56 @@ fn update_results_outside_the_repository_is_refused_before_measuring() {
     assert!(!stdout.contains("rotation"), "measured anyway: {stdout}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--sim-speed-only` writes the simulator-speed table and JSON (baseline,
+/// former default, event default, realistic) and measures nothing else.
+#[test]
+fn sim_speed_only_writes_the_four_rows_and_nothing_else() {
+    let omm = PathBuf::from(env!("CARGO_BIN_EXE_omm"));
+    let dir = std::env::temp_dir().join(format!("omm-bench-simspeed-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(&omm)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args(["bench", "--sim-speed-only", "--duration", "10", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("running omm bench");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(!stdout.contains("rotation"), "measured more: {stdout}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sim_speed.json")).unwrap())
+            .unwrap();
+    let rows = json.as_array().unwrap();
+    let schemes: Vec<(u64, &str)> = rows
+        .iter()
+        .map(|r| {
+            assert_eq!(r["simulated_s"].as_f64(), Some(10.0), "{r}");
+            (
+                r["substeps"].as_u64().unwrap(),
+                r["coulomb"].as_str().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        schemes,
+        [
+            (4, "fixed_step"),
+            (1, "fixed_step"),
+            (1, "events"),
+            (1, "events")
+        ]
+    );
+    let md = std::fs::read_to_string(dir.join("sim_speed.md")).unwrap();
+    assert_eq!(md.lines().count(), 2 + rows.len(), "{md}");
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(
+        names.iter().all(|n| n.starts_with("sim_speed")),
+        "{names:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
