@@ -23,8 +23,12 @@
 //!   `M22 q̈2 = τ2 − [C q̇]arm − G2 − Δ2(q̇2) − d2(t) − M21 q̈1`.
 //! * Integration: classic RK4 with `substeps` steps inside each command hold
 //!   (zero-order hold of the command over one period). One step per 1 ms
-//!   period is the default; the test `one_rk4_step_matches_a_fine_integration`
-//!   compares it with 256 substeps.
+//!   period is the default. With `coulomb = "events"` (default) the arm's
+//!   stick–slip switches are located inside the step and each piece is
+//!   integrated on a smooth branch of `Δ2`; `"fixed_step"` evaluates
+//!   `sgn(θ̇)` at every stage (the former scheme, bit for bit). The test
+//!   `one_rk4_step_matches_a_fine_integration` compares one step with 256
+//!   substeps (and `bench/tests/sim_paper.rs` does, for AHC and CTC).
 //!
 //! # Sensors and actuators (`[plant.sensors]`, `[plant.actuators]`)
 //!
