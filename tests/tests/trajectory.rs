@@ -19,8 +19,12 @@ use std::time::Duration;
 const SOON: Duration = Duration::from_secs(60);
 const MS: u64 = 1_000_000;
 
-/// Logs every state (so every waypoint instant has its row).
-const CONFIG: &str = "reference = \"trajectory\"\n[log]\nevery = 1\n";
+/// Logs every state (so every waypoint instant has its row), and publishes
+/// the status at 1 kHz: lockstep runs several times faster than real time,
+/// so at the default 10 Hz a status is up to a second or more of simulated
+/// time old, and a message timed from it can miss the instant it is meant
+/// for (the splice test once sent its second message after the splice time).
+const CONFIG: &str = "reference = \"trajectory\"\nstatus_rate_hz = 1000.0\n[log]\nevery = 1\n";
 
 fn start_pair(iso: &Isolation, out: &Path, kind: &str, duration: f64) -> (Spawned, Spawned) {
     std::fs::write(out.join("controller.toml"), CONFIG).unwrap();
@@ -268,9 +272,15 @@ fn a_second_message_mid_motion_splices_without_a_jump() {
     let p = |d: f64| q0.map(|x| x + d);
     c.tx.send(&message(1, t0, &[(2000 * MS, p(1.0)), (4000 * MS, p(2.0))]))
         .unwrap();
-    c.status_until("message 1 in force", |s| s.traj_active_seq == 1);
+    let s = c.status_until("message 1 in force", |s| s.traj_active_seq == 1);
     // Mid-motion (1.8 s into the first 2 s segment).
     let t1 = t0 + 1800 * MS;
+    assert!(
+        s.sim_time_ns + 200 * MS < t1,
+        "the lockstep ran to {} ms before message 2 could be sent for {} ms",
+        s.sim_time_ns / MS,
+        t1 / MS
+    );
     c.tx.send(&message(
         2,
         t1,
