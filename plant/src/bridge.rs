@@ -110,7 +110,9 @@
 //! received at the plant's next tick, so the round trip includes the phase
 //! between the two 1 kHz clocks (up to one period). A command whose
 //! `state_seq` was never published (0, or ahead of the last published seq)
-//! is counted in `unmatched_commands`.
+//! is counted in `unmatched_commands`. A controller that holds across a
+//! bridge restart can send one such command: its Hold still names the
+//! previous bridge's last state until it has read the new bridge's first.
 //!
 //! # Real-time safety
 //!

@@ -233,20 +233,9 @@ fn main() -> ExitCode {
 /// The plant's run description inside its record.
 fn run_info(args: &Args, cfg: &BridgeConfig, scenario: &Scenario) -> RunInfo {
     let scen_toml = toml::to_string(scenario).unwrap_or_default();
-    let mut m = std::collections::BTreeMap::new();
+    let mut m = recorder::bridge_metadata(recorder::PROGRAMS[0], cfg);
     for (k, v) in [
-        ("program", "omm-plant".to_string()),
-        ("version", env!("CARGO_PKG_VERSION").to_string()),
-        ("robot", cfg.robot.clone()),
-        ("mode", cfg.mode.name().to_string()),
         ("scenario", scenario.name.clone()),
-        ("period_ns", cfg.period_ns.to_string()),
-        ("deadline_ns", cfg.deadline_ns.to_string()),
-        ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
-        (
-            "duration_ns",
-            cfg.duration_ns.map_or("0".into(), |d| d.to_string()),
-        ),
         ("args", format!("{args:?}")),
         ("scenario_toml", scen_toml.clone()),
     ] {

@@ -20,6 +20,31 @@ pub const RING_PERIODS: u64 = 16_384;
 /// `omm-plant`, and a C/C++ bridge through the C API's `omm_bridge_run`.
 pub const PROGRAMS: [&str; 2] = ["omm-plant", "omm_bridge_run"];
 
+/// The run metadata every plant record carries: `program` (one of
+/// [`PROGRAMS`]), version, robot, mode and the bridge's timing settings.
+/// Callers add their own keys (scenario, arguments).
+pub fn bridge_metadata(
+    program: &str,
+    cfg: &crate::bridge::BridgeConfig,
+) -> std::collections::BTreeMap<String, String> {
+    [
+        ("program", program.to_string()),
+        ("version", env!("CARGO_PKG_VERSION").to_string()),
+        ("robot", cfg.robot.clone()),
+        ("mode", cfg.mode.name().to_string()),
+        ("period_ns", cfg.period_ns.to_string()),
+        ("deadline_ns", cfg.deadline_ns.to_string()),
+        ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
+        (
+            "duration_ns",
+            cfg.duration_ns.map_or("0".into(), |d| d.to_string()),
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect()
+}
+
 /// Creates the ring in `dir` (written and locked). Not real-time safe.
 pub fn create_ring(dir: &Path) -> Result<RingWriter<PlantCycle>, RingError> {
     RingWriter::create(&dir.join(RING), RING_PERIODS)

@@ -255,7 +255,12 @@ fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
         u(&p2, "hold_commands") > 0,
         "bridge 2 started while the controller held: {p2}"
     );
-    assert_eq!(u(&p2, "unmatched_commands"), 0, "{p2}");
+    // Bridge 2 started while controller 1 held on bridge 1's last state: a
+    // Hold sent after bridge 2's first state went out but before the
+    // controller read it names bridge 1's seq, ahead of any bridge 2 has
+    // published, and is counted as unmatched (seen once in a run). Nothing
+    // else may be.
+    assert!(u(&p2, "unmatched_commands") <= 1, "{p2}");
     assert!(
         b2.output().contains("stale"),
         "the bridge reports the stale commands at exit:\n{}",

@@ -575,24 +575,8 @@ pub unsafe extern "C" fn omm_bridge_run(
 
 /// The metadata of a C bridge's record (`program` = `omm_bridge_run`).
 fn run_info(cfg: &BridgeConfig) -> RunInfo {
-    let mut m = std::collections::BTreeMap::new();
-    for (k, v) in [
-        ("program", recorder::PROGRAMS[1].to_string()),
-        ("version", env!("CARGO_PKG_VERSION").to_string()),
-        ("robot", cfg.robot.clone()),
-        ("mode", cfg.mode.name().to_string()),
-        ("period_ns", cfg.period_ns.to_string()),
-        ("deadline_ns", cfg.deadline_ns.to_string()),
-        ("lockstep_timeout_ns", cfg.lockstep_timeout_ns.to_string()),
-        (
-            "duration_ns",
-            cfg.duration_ns.map_or("0".into(), |d| d.to_string()),
-        ),
-    ] {
-        m.insert(k.to_string(), v);
-    }
     RunInfo {
-        metadata: m,
+        metadata: recorder::bridge_metadata(recorder::PROGRAMS[1], cfg),
         attachments: Vec::new(),
     }
 }
