@@ -175,9 +175,12 @@ fn export(
             c.display(),
             s.cycles,
             s.states_received,
-            info.cut_short.as_ref().map_or(String::new(), |m| format!(
-                "; the file {m}: run `omm record recover` on its folder"
-            ))
+            match (&info.cut_short, info.damaged) {
+                (Some(m), true) => format!("; the file {m}: exported what precedes the damage"),
+                (Some(m), false) =>
+                    format!("; the file {m}: run `omm record recover` on its folder"),
+                (None, _) => String::new(),
+            }
         );
     }
     Ok(ExitCode::SUCCESS)

@@ -60,13 +60,18 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         r.trajectories,
         wall,
         r.commands as f64 / wall.max(1e-9),
-        r.cut_short.as_ref().map_or(String::new(), |c| format!(
-            "; the file {c}: `omm record recover` completes it"
-        ))
+        match (&r.cut_short, r.damaged) {
+            (Some(c), true) =>
+                format!("; the file {c}: only the cycles before the damage were replayed"),
+            (Some(c), false) => format!("; the file {c}: `omm record recover` completes it"),
+            (None, _) => String::new(),
+        }
     );
-    Ok(if r.commands > 0 && r.identical == r.commands {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(1)
-    })
+    Ok(
+        if r.commands > 0 && r.identical == r.commands && !r.damaged {
+            ExitCode::SUCCESS
+        } else {
+            ExitCode::from(1)
+        },
+    )
 }

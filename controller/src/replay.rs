@@ -61,6 +61,9 @@ pub struct ReplayReport {
     pub mode: String,
     /// Why the file ended early, if it did (a killed run not yet recovered).
     pub cut_short: Option<String>,
+    /// It ended at damage ([`ReadInfo::damaged`]): only the cycles before it
+    /// were replayed.
+    pub damaged: bool,
 }
 
 /// Fake clock: returns the instant the recorded cycle published.
@@ -243,6 +246,7 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
         trajectories: n_events,
         mode: cfg.mode.name().into(),
         cut_short: info.cut_short.clone(),
+        damaged: info.damaged,
     };
     let mut expect = 1u64;
     read_record(path, |m| {

@@ -477,8 +477,12 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
     assert!(c.wait(Duration::from_secs(120)).success(), "{}", c.output());
     assert!(p.wait(SOON).success());
     let good = std::fs::read(out.join("controller").join("record.mcap")).unwrap();
+    // Cut in the middle of the last chunk: the chunks before it are read.
+    let data = chunk_data_ranges(&good);
+    assert!(data.len() >= 2, "a 2 s record spans chunks: {data:?}");
+    let last = data.last().unwrap();
     let cut = out.join("cut.mcap");
-    std::fs::write(&cut, &good[..good.len() / 2]).unwrap();
+    std::fs::write(&cut, &good[..(last.start + last.end) / 2]).unwrap();
     let o = omm(&[
         "record",
         "export",
@@ -491,6 +495,14 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
     assert!(
         t.contains("omm record recover"),
         "says it is cut short: {t}"
+    );
+    let rows = std::fs::read_to_string(out.join("c.csv"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(
+        rows > 100,
+        "the complete chunks are exported: {rows} lines: {t}"
     );
     // Flip 64 bytes inside the compressed data of the chunk nearest the
     // middle of the file (the middle itself may fall in a message index,
@@ -512,12 +524,11 @@ fn truncated_foreign_and_corrupt_files_get_a_clear_error() {
     let o = omm(&["replay", corrupt.to_str().unwrap()]);
     let t = text(&o);
     assert!(!t.contains("panicked"), "{t}");
-    // Either the chunk no longer decodes or fails its CRC ("damaged"), or
-    // its garbled records break the cycle sequence (an error, exit 1).
-    assert!(
-        !o.status.success() || t.contains("damaged"),
-        "a corrupt chunk is reported: {t}"
-    );
+    // The chunk no longer decodes or fails its CRC: the file has its
+    // footer, so this is damage, not a crash's cut (exit 1, "damaged").
+    assert!(!o.status.success(), "a corrupt chunk fails the replay: {t}");
+    assert!(t.contains("damaged"), "a corrupt chunk is reported: {t}");
+    assert!(!t.contains("recover` completes"), "no false advice: {t}");
 }
 
 /// The byte ranges of each chunk's (compressed) records in an MCAP file,

@@ -205,8 +205,59 @@ pub struct ReadInfo {
     pub messages: u64,
     /// The file ended with its summary and footer.
     pub complete: bool,
-    /// Why the read stopped early (truncation of a killed writer), if it did.
+    /// Why the read stopped early (truncation of a killed writer, or
+    /// damage), if it did.
     pub cut_short: Option<String>,
+    /// The read stopped at damage, not at a crash's cut: a chunk failed its
+    /// CRC, or a file that has its end magic (its writer finished) could not
+    /// be read to its end. The messages after the damage are lost;
+    /// `omm record recover` cannot bring them back.
+    pub damaged: bool,
+}
+
+/// The records of an MCAP file in order, chunks unpacked (what
+/// `mcap::read::ChunkFlattener` yields), read so that damage ends the read
+/// before any record of the damaged chunk: a crash leaves no end magic (not
+/// required here), and a chunk whose bytes changed on disk fails its CRC,
+/// which the writer always stores, before its records are yielded.
+struct Flattened<'a> {
+    buf: &'a [u8],
+    reader: mcap::sans_io::LinearReader,
+}
+
+impl<'a> Flattened<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        let opts = mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            .with_prevalidate_chunk_crcs(true);
+        Self {
+            buf,
+            reader: mcap::sans_io::LinearReader::new_with_options(opts),
+        }
+    }
+}
+
+impl Iterator for Flattened<'_> {
+    type Item = Result<Record<'static>, mcap::McapError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        use mcap::sans_io::LinearReadEvent;
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.buf.len());
+                    self.reader.insert(n).copy_from_slice(&self.buf[..n]);
+                    self.reader.notify_read(n);
+                    self.buf = &self.buf[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    return Some(mcap::parse_record(opcode, data).map(Record::into_owned));
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        None
+    }
 }
 
 /// Reads `path`, calling `on_msg` for each message of a channel whose type
@@ -241,11 +292,7 @@ pub fn read_record_with(
         return Err(format!("{p}: not an MCAP file (bad magic)"));
     }
     let complete = map.len() >= 16 && map[map.len() - 8..] == mcap::MAGIC[..];
-    // A crash leaves no end magic; a chunk whose bytes changed on disk fails
-    // its CRC (which the writer always stores) and ends the read there.
-    let opts = mcap::read::Options::IgnoreEndMagic | mcap::read::Options::ValidateChunkCrcs;
-    let reader = mcap::read::ChunkFlattener::new_with_options(&map, opts)
-        .map_err(|e| format!("{p}: {e}"))?;
+    let reader = Flattened::new(&map);
     let mut info = ReadInfo::default();
     let mut chans: BTreeMap<u16, String> = BTreeMap::new();
     let mut saw_end = false;
@@ -253,10 +300,15 @@ pub fn read_record_with(
         let rec = match rec {
             Ok(r) => r,
             Err(e) => {
-                info.cut_short = Some(format!(
-                    "ends in a damaged or unfinished record after {} messages ({e})",
-                    info.messages
-                ));
+                info.damaged = complete || matches!(e, mcap::McapError::BadChunkCrc { .. });
+                info.cut_short = Some(if info.damaged {
+                    format!("is damaged after {} messages ({e})", info.messages)
+                } else {
+                    format!(
+                        "ends in a damaged or unfinished record after {} messages ({e})",
+                        info.messages
+                    )
+                });
                 break;
             }
         };
