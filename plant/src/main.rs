@@ -153,21 +153,9 @@ fn main() -> ExitCode {
         }
     };
     // The flight recorder: DIR/plant/record.ring → DIR/plant/record.mcap.
-    let plant_dir = args.out.join("plant");
-    let writer = match recorder::create_ring(&plant_dir) {
-        Ok(ring) => {
-            let info = run_info(&args, &cfg, &scenario);
-            match recorder::start_writer(&ring, &plant_dir, &info) {
-                Ok(w) => {
-                    bridge.set_recorder(ring);
-                    w
-                }
-                Err(e) => {
-                    eprintln!("omm-plant: {e}");
-                    return ExitCode::from(1);
-                }
-            }
-        }
+    let info = run_info(&args, &cfg, &scenario);
+    let writer = match recorder::attach(&mut bridge, &args.out.join("plant"), &info) {
+        Ok(w) => w,
         Err(e) => {
             eprintln!("omm-plant: {e}");
             return ExitCode::from(1);
@@ -194,12 +182,8 @@ fn main() -> ExitCode {
     let result = bridge.run(&rt::stop_requested);
     // Leave SCHED_FIFO before writing files.
     rt::set_normal_priority();
-    let rec = writer.finish();
-    if let Some(e) = &rec.error {
-        eprintln!(
-            "omm-plant: {e}; the ring still holds the last periods: `omm record recover {}`",
-            args.out.display()
-        );
+    if let Err(e) = recorder::finish(writer, &args.out) {
+        eprintln!("omm-plant: {e}");
     }
     match bridge::write_outputs(&args.out, &result) {
         Ok(paths) => {

@@ -4,6 +4,7 @@
 //! thread to `DIR/plant/record.mcap`; [`recover_dir`] completes the MCAP of
 //! a killed plant.
 
+use crate::bridge::{Backend, Bridge};
 use omm_shared::abi::Command;
 use omm_shared::record::file::{Recorder, RecorderTiming, RingSource, RunInfo};
 use omm_shared::record::ring::{RingError, RingReader, RingWriter};
@@ -46,12 +47,12 @@ pub fn bridge_metadata(
 }
 
 /// Creates the ring in `dir` (written and locked). Not real-time safe.
-pub fn create_ring(dir: &Path) -> Result<RingWriter<PlantCycle>, RingError> {
+fn create_ring(dir: &Path) -> Result<RingWriter<PlantCycle>, RingError> {
     RingWriter::create(&dir.join(RING), RING_PERIODS)
 }
 
 /// Starts the writer thread into `dir/record.mcap`. Not real-time safe.
-pub fn start_writer(
+fn start_writer(
     ring: &RingWriter<PlantCycle>,
     dir: &Path,
     info: &RunInfo,
@@ -64,6 +65,33 @@ pub fn start_writer(
         RecorderTiming::default(),
         Box::new(|_, _| {}),
     )
+}
+
+/// The flight recorder of a bridge run, before it starts: creates the ring
+/// in `dir`, starts the writer thread into `dir/record.mcap` and hands the
+/// ring to `bridge`. Not real-time safe.
+pub fn attach<B: Backend>(
+    bridge: &mut Bridge<B>,
+    dir: &Path,
+    info: &RunInfo,
+) -> Result<Recorder, String> {
+    let ring = create_ring(dir).map_err(|e| e.to_string())?;
+    let writer = start_writer(&ring, dir, info)?;
+    bridge.set_recorder(ring);
+    Ok(writer)
+}
+
+/// Stops the writer thread after the run, once it has written what the ring
+/// holds; a write error says how to complete the record of the run that
+/// wrote into `out` from its ring.
+pub fn finish(writer: Recorder, out: &Path) -> Result<(), String> {
+    match writer.finish().error {
+        Some(e) => Err(format!(
+            "{e}; the ring still holds the last periods: `omm record recover {}`",
+            out.display()
+        )),
+        None => Ok(()),
+    }
 }
 
 /// Counts derived from a plant record.

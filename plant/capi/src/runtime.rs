@@ -528,12 +528,9 @@ pub unsafe extern "C" fn omm_bridge_run(
         // DIR/plant/record.mcap (only with out_dir).
         let writer = match &out_dir {
             Some(d) => {
-                let dir = d.join("plant");
-                let io = |e: String| Error::new(crate::OMM_BRIDGE_ERR_IO, format!("out_dir: {e}"));
-                let ring = recorder::create_ring(&dir).map_err(|e| io(e.to_string()))?;
-                let w = recorder::start_writer(&ring, &dir, &info).map_err(io)?;
-                bridge.set_recorder(ring);
-                Some(w)
+                let w = recorder::attach(&mut bridge, &d.join("plant"), &info)
+                    .map_err(|e| Error::new(crate::OMM_BRIDGE_ERR_IO, format!("out_dir: {e}")))?;
+                Some((w, d))
             }
             None => None,
         };
@@ -551,14 +548,10 @@ pub unsafe extern "C" fn omm_bridge_run(
         if checked.rt.priority > 0 {
             rt::set_normal_priority();
         }
-        let recorded = match writer.map(|w| w.finish()) {
-            Some(r) => match r.error {
-                Some(e) => Err(Error::new(
-                    crate::OMM_BRIDGE_ERR_IO,
-                    format!("{e}; the ring still holds the last periods: `omm record recover DIR`"),
-                )),
-                None => Ok(()),
-            },
+        let recorded = match writer {
+            Some((w, d)) => {
+                recorder::finish(w, d).map_err(|e| Error::new(crate::OMM_BRIDGE_ERR_IO, e))
+            }
             None => Ok(()),
         };
         let written = match &out_dir {
