@@ -123,6 +123,16 @@ impl Isolation {
         c.env(omm_shared::ipc::PREFIX_ENV, &self.prefix);
         c
     }
+
+    /// Starts `omm-plant --robot ROBOT --mode MODE --out OUT EXTRA…` for
+    /// this robot, its output into `OUT/log`.
+    pub fn plant(&self, mode: &str, out: &Path, extra: &[&str], log: &str) -> Spawned {
+        let mut c = self.command("omm-plant");
+        c.args(["--robot", &self.robot, "--mode", mode, "--out"])
+            .arg(out)
+            .args(extra);
+        Spawned::start("omm-plant", c, out.join(log))
+    }
 }
 
 /// A child process for a test: [`omm_bench::procs::Proc`] (the one child

@@ -20,11 +20,7 @@ use std::time::Duration;
 const SOON: Duration = Duration::from_secs(10);
 
 fn plant(iso: &Isolation, mode: &str, out: &Path, extra: &[&str]) -> Spawned {
-    let mut c = iso.command("omm-plant");
-    c.args(["--robot", &iso.robot, "--mode", mode, "--out"])
-        .arg(out)
-        .args(extra);
-    Spawned::start("omm-plant", c, out.join(format!("plant-{}.log", unique())))
+    iso.plant(mode, out, extra, &format!("plant-{}.log", unique()))
 }
 
 fn controller(iso: &Isolation, mode: &str, kind: &str, out: &Path, extra: &[&str]) -> Spawned {

@@ -29,18 +29,9 @@ fn timeouts(n: f64) -> Duration {
 
 fn plant(iso: &Isolation, tag: &str) -> (Spawned, std::path::PathBuf) {
     let out = temp_dir(tag);
-    let mut c = iso.command("omm-plant");
-    c.args([
-        "--robot",
-        &iso.robot,
-        "--mode",
-        "lockstep",
-        "--priority",
-        "0",
-    ])
-    .args(["--lockstep-timeout", &TIMEOUT_S.to_string(), "--out"])
-    .arg(&out);
-    let p = Spawned::start("omm-plant", c, out.join("omm-plant.log"));
+    let timeout = TIMEOUT_S.to_string();
+    let extra = ["--priority", "0", "--lockstep-timeout", &timeout];
+    let p = iso.plant("lockstep", &out, &extra, "omm-plant.log");
     (p, out)
 }
 

@@ -18,20 +18,8 @@ use std::process::{Command as Process, Output};
 use std::time::{Duration, Instant};
 
 fn plant(iso: &Isolation, mode: &str, out: &Path, duration: &str, tag: &str) -> Spawned {
-    let mut c = iso.command("omm-plant");
-    c.args([
-        "--robot",
-        &iso.robot,
-        "--mode",
-        mode,
-        "--priority",
-        "0",
-        "--duration",
-        duration,
-        "--out",
-    ])
-    .arg(out);
-    Spawned::start("omm-plant", c, out.join(format!("plant-{tag}.log")))
+    let extra = ["--priority", "0", "--duration", duration];
+    iso.plant(mode, out, &extra, &format!("plant-{tag}.log"))
 }
 
 fn controller(iso: &Isolation, mode: &str, out: &Path, extra: &[&str], tag: &str) -> Spawned {

@@ -28,18 +28,7 @@ const CONFIG: &str = "reference = \"trajectory\"\nstatus_rate_hz = 1000.0\n[log]
 
 fn start_pair(iso: &Isolation, out: &Path, kind: &str, duration: f64) -> (Spawned, Spawned) {
     std::fs::write(out.join("controller.toml"), CONFIG).unwrap();
-    let mut p = iso.command("omm-plant");
-    p.args([
-        "--robot",
-        &iso.robot,
-        "--mode",
-        "lockstep",
-        "--priority",
-        "0",
-        "--out",
-    ])
-    .arg(out);
-    let plant = Spawned::start("omm-plant", p, out.join("plant.log"));
+    let plant = iso.plant("lockstep", out, &["--priority", "0"], "plant.log");
     let mut c = iso.command("omm-controller");
     c.arg("--config")
         .arg(out.join("controller.toml"))
@@ -414,18 +403,7 @@ fn a_controller_following_its_scenario_refuses_and_the_sender_says_why() {
     let iso = Isolation::new("scen");
     let out = temp_dir("traj-scen");
     std::fs::write(out.join("controller.toml"), "").unwrap();
-    let mut p = iso.command("omm-plant");
-    p.args([
-        "--robot",
-        &iso.robot,
-        "--mode",
-        "lockstep",
-        "--priority",
-        "0",
-        "--out",
-    ])
-    .arg(&out);
-    let plant = Spawned::start("omm-plant", p, out.join("plant.log"));
+    let plant = iso.plant("lockstep", &out, &["--priority", "0"], "plant.log");
     let mut c = iso.command("omm-controller");
     c.args([
         "--robot",
