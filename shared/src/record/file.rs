@@ -220,6 +220,9 @@ pub struct ReadInfo {
 /// before any record of the damaged chunk: a crash leaves no end magic (not
 /// required here), and a chunk whose bytes changed on disk fails its CRC,
 /// which the writer always stores, before its records are yielded.
+/// `ChunkFlattener` checks a chunk's CRC only after yielding its records
+/// (its options do not offer the sans-io reader's prevalidation), hence
+/// this loop, the one of `ChunkFlattener` with that option set.
 struct Flattened<'a> {
     buf: &'a [u8],
     reader: mcap::sans_io::LinearReader,
