@@ -571,6 +571,8 @@ mod tui {
             c.extend(kv("hold cycles", s.hold_cycles.to_string()));
             c.extend(kv("faults", s.faults.to_string()));
             c.extend(kv("seq gaps", s.seq_gaps.to_string()));
+            c.extend(kv("seq resets", s.seq_resets.to_string()));
+            c.extend(kv("foreign", s.foreign_samples.to_string()));
             c.extend(kv("sim t", format!("{:.2} s", s.sim_time_ns as f64 * 1e-9)));
             lines.push(Line::from(c));
         }

@@ -4,7 +4,7 @@
 use omm_shared::abi;
 
 /// The `HOLD_*` bits and their names, in bit order.
-pub const HOLD_REASON_NAMES: [(u32, &str); 8] = [
+pub const HOLD_REASON_NAMES: [(u32, &str); 9] = [
     (abi::HOLD_NO_STATE, "no_state"),
     (abi::HOLD_STALE, "stale"),
     (abi::HOLD_SEQ_STUCK, "seq_stuck"),
@@ -13,6 +13,7 @@ pub const HOLD_REASON_NAMES: [(u32, &str); 8] = [
     (abi::HOLD_REARMING, "rearming"),
     (abi::HOLD_PLANT_FAULT, "plant_fault"),
     (abi::HOLD_SHUTDOWN, "shutdown"),
+    (abi::HOLD_FOREIGN, "foreign_state"),
 ];
 
 /// The names of the `HOLD_*` bits set in `bits`, joined by `+` (`""` for 0;

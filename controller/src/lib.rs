@@ -29,5 +29,6 @@ pub mod safety;
 pub mod tde;
 pub mod telemetry;
 pub mod trajectory;
+pub mod trajectory_rx;
 
 pub use law::{ArmLaw, ConfigError, Diagnostics, LawConfig};

@@ -31,14 +31,16 @@ use omm_controller::runtime::{
 };
 use omm_controller::safety::SafetyConfig;
 use omm_controller::telemetry::{self, PublisherStats, StatusSlot};
+use omm_controller::trajectory_rx::{self, Inbox, ReceiverStats};
 use omm_controller::{ArmLaw, LawConfig};
-use omm_shared::abi::{command_service, qos, state_service, trajectory_service};
-use omm_shared::abi::{Command, PlantState, Trajectory};
-use omm_shared::ipc::{self, Channel, Ipc, IpcError, Node};
+use omm_shared::abi::{command_service, qos, state_service};
+use omm_shared::abi::{Command, PlantState};
+use omm_shared::ipc::{self, Channel, ConnectionKeeper, Ipc, IpcError, IpcThreadsafe, Node};
 use omm_shared::latency::{print_percentile_table, IntervalLog};
 use omm_shared::record::file::RunInfo;
 use omm_shared::rt::{self, RtRequest};
 use omm_shared::scenario::{ControllerKind, Scenario};
+use omm_shared::trust::PeerGate;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -51,6 +53,12 @@ static ALLOC: CountingAlloc = CountingAlloc;
 const LOOP_THREAD: &str = "omm-control";
 /// Name of the thread publishing `omm/<robot>/status`.
 const TELEMETRY_THREAD: &str = "omm-telemetry";
+/// Name of the thread that sets up the state subscriber's connections.
+const KEEPER_THREAD: &str = "omm-connections";
+/// How often the keeper looks for publishers that came or went.
+const KEEPER_POLL: std::time::Duration = std::time::Duration::from_micros(500);
+/// Name of the thread receiving `omm/<robot>/trajectory`.
+const TRAJECTORY_THREAD: &str = "omm-trajectory";
 
 #[derive(Debug, Parser)]
 #[command(
@@ -270,22 +278,64 @@ fn run(cli: &Cli) -> Result<(), Fail> {
         let _ = telemetry.join();
         return Err(Fail::Ipc(e.to_string()));
     }
+    // The trajectory receiver thread owns the omm/<robot>/trajectory
+    // subscriber (omm_controller::trajectory_rx): senders that attach or
+    // leave make it, not the loop, allocate.
+    let inbox = Arc::new(Inbox::new());
+    let (traj_rx, traj_ready) = spawn_trajectory_receiver(&inbox, &cfg)?;
+    if let Err(e) = traj_ready {
+        inbox.close();
+        let _ = traj_rx.join();
+        slot.close();
+        let _ = telemetry.join();
+        return Err(Fail::Ipc(e.to_string()));
+    }
     // The loop thread owns every other iceoryx2 object (they are not Send):
     // it opens the services, runs, and writes the outputs.
     let stack = (cfg.prefault_stack_kib + 512) * 1024;
     let loop_slot = Arc::clone(&slot);
+    let loop_inbox = Arc::clone(&inbox);
     let handle = std::thread::Builder::new()
         .name(LOOP_THREAD.into())
         .stack_size(stack)
-        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot))
+        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot, loop_inbox))
         .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
     let r = handle.join();
     slot.close();
+    inbox.close();
     let _ = telemetry.join();
+    let _ = traj_rx.join();
     match r {
         Ok(r) => r,
         Err(_) => Err(Fail::Run("the loop thread panicked".into())),
     }
+}
+
+/// Starts the trajectory receiver thread and waits until its subscriber
+/// exists (or failed).
+fn spawn_trajectory_receiver(
+    inbox: &Arc<Inbox>,
+    cfg: &ControllerConfig,
+) -> Result<(std::thread::JoinHandle<ReceiverStats>, Result<(), IpcError>), Fail> {
+    let (tx, rx) = std::sync::mpsc::channel();
+    let robot = cfg.robot.clone();
+    let limits = cfg.trajectory.limits();
+    let inbox = Arc::clone(inbox);
+    let handle = std::thread::Builder::new()
+        .name(TRAJECTORY_THREAD.into())
+        .spawn(move || {
+            trajectory_rx::run_receiver(inbox, &robot, limits, |r| {
+                let _ = tx.send(r);
+            })
+        })
+        .map_err(|e| Fail::Run(format!("cannot start the trajectory receiver thread: {e}")))?;
+    let ready = rx.recv().unwrap_or_else(|_| {
+        Err(IpcError::Other {
+            context: "trajectory receiver thread".into(),
+            detail: "exited before opening omm/<robot>/trajectory".into(),
+        })
+    });
+    Ok((handle, ready))
 }
 
 /// Starts the telemetry thread and waits until its publisher exists (or failed).
@@ -324,16 +374,23 @@ fn spawn_telemetry(
 /// go before the services they belong to, the node last.
 struct Services {
     ports: Option<IpcPorts>,
-    _channels: (Channel<PlantState>, Channel<Command>, Channel<Trajectory>),
+    keeper: Option<ConnectionKeeper<PlantState>>,
+    _channels: (Channel<PlantState>, Channel<Command>),
+    _ts_node: Node<IpcThreadsafe>,
     _node: Node<Ipc>,
     /// Dead nodes whose resources were removed at start.
     cleaned: usize,
 }
 
-/// Cleans dead nodes, creates the node and opens the loop's three services
-/// (state subscriber first, then the single command publisher and the
-/// trajectory subscriber; status belongs to the telemetry thread).
-fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail> {
+/// Cleans dead nodes, creates the node and opens the loop's two services
+/// (state subscriber first, then the single command publisher; status
+/// belongs to the telemetry thread, the trajectory to its receiver thread).
+fn open_services(
+    cfg: &ControllerConfig,
+    status: Arc<StatusSlot>,
+    trajectory: Arc<Inbox>,
+) -> Result<Services, Fail> {
+    let robot = cfg.robot.as_str();
     let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
     let icfg = ipc::config().map_err(ipc_err)?;
     let (dead, cleaned) = ipc::cleanup_dead_nodes(&icfg);
@@ -347,7 +404,11 @@ fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail>
     // publisher to appear, then publishes its first state, must find this
     // subscriber connected (history reaches a late subscriber only on the
     // publisher's next send).
-    let state_rx = state_ch.receiver().map_err(ipc_err)?;
+    // The state subscriber is a thread-safe port whose connections the
+    // keeper thread sets up (a second publisher never makes the loop
+    // allocate; omm_shared::ipc::KeptReceiver).
+    let ts_node = ipc::create_threadsafe_node("omm-controller-state", &icfg).map_err(ipc_err)?;
+    let (state_rx, keeper) = state_ch.kept_receiver(&ts_node).map_err(ipc_err)?;
     let cmd_ch =
         Channel::<Command>::open(&node, &command_service(robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(ipc_err)?;
@@ -360,17 +421,19 @@ fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail>
         }
         Err(e) => return Err(ipc_err(e)),
     };
-    let traj_ch = Channel::<Trajectory>::open_trajectory(&node, &trajectory_service(robot))
-        .map_err(ipc_err)?;
-    let traj_rx = traj_ch.receiver().map_err(ipc_err)?;
     Ok(Services {
         ports: Some(IpcPorts {
             state: state_rx,
+            // Foreign samples persist after state_timeout (docs/safety.md).
+            state_gate: PeerGate::new(cfg.state_timeout_ns()),
+            state_limits: cfg.limits,
             command,
             status,
-            trajectory: Some(traj_rx),
+            trajectory: Some(trajectory),
         }),
-        _channels: (state_ch, cmd_ch, traj_ch),
+        keeper: Some(keeper),
+        _channels: (state_ch, cmd_ch),
+        _ts_node: ts_node,
         _node: node,
         cleaned,
     })
@@ -453,9 +516,21 @@ fn loop_thread(
     dir: PathBuf,
     counting: bool,
     status: Arc<StatusSlot>,
+    inbox: Arc<Inbox>,
 ) -> Result<(), Fail> {
-    let mut services = open_services(&cfg.robot, status)?;
+    let mut services = open_services(&cfg, status, Arc::clone(&inbox))?;
     let ports = services.ports.take().expect("opened with ports");
+    let keeper = services.keeper.take().expect("opened with a keeper");
+    let keeper_stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let keeper_flag = Arc::clone(&keeper_stop);
+    let keeper = std::thread::Builder::new()
+        .name(KEEPER_THREAD.into())
+        .spawn(move || {
+            keeper.run(KEEPER_POLL, || {
+                keeper_flag.load(std::sync::atomic::Ordering::Acquire)
+            })
+        })
+        .map_err(|e| Fail::Run(format!("cannot start the connection keeper thread: {e}")))?;
     let loop_cfg = loop_config(&cfg, scenario.settle_s);
     let safety = SafetyConfig {
         state_timeout_ns: cfg.state_timeout_ns(),
@@ -490,6 +565,9 @@ fn loop_thread(
     let stop = ctl.run(&rt::stop_requested);
     ctl.shutdown();
     rt::set_normal_priority();
+    keeper_stop.store(true, std::sync::atomic::Ordering::Release);
+    let keeper_updates = keeper.join().unwrap_or(0);
+    let state_deferred = ctl.ports().state.deferred();
 
     // Outputs (not real-time).
     let hlog_stats = match ctl.finish_interval_log() {
@@ -539,6 +617,15 @@ fn loop_thread(
         "interval_log": hlog_stats,
         "rt": rt_report,
         "dead_nodes_cleaned": services.cleaned,
+        "state_connections": {
+            "keeper_updates": keeper_updates,
+            "deferred_reads": state_deferred,
+            "publisher_rearms": report.state_publisher_rearms,
+        },
+        "trajectory_receiver": {
+            "received": inbox.received(),
+            "foreign": inbox.foreign(),
+        },
         "record": record.as_ref().map(|r| serde_json::json!({
             "file": r.file,
             "bytes": r.bytes,
@@ -648,8 +735,8 @@ fn write_summary(dir: &Path, report: &RunReport, extra: serde_json::Value) -> Re
 fn print_stop_line(stop: StopReason, report: &RunReport, mem: &rt::MemUsage) {
     let st = &report.stats;
     println!(
-        "omm-controller: stopped ({}): {} cycles, {} overruns, {} hold cycles, {} faults, {} seq gaps; \
-         loop allocations {} ({} B) over {} armed cycles; RSS {} KiB (peak {} KiB)",
+        "omm-controller: stopped ({}): {} cycles, {} overruns, {} hold cycles, {} faults, {} seq gaps, {} seq resets, \
+         {} foreign state samples; loop allocations {} ({} B) over {} armed cycles; RSS {} KiB (peak {} KiB)",
         match stop {
             StopReason::Duration => "duration",
             StopReason::Signal => "signal",
@@ -659,6 +746,8 @@ fn print_stop_line(stop: StopReason, report: &RunReport, mem: &rt::MemUsage) {
         st.hold_cycles,
         report.faults,
         report.seq_gaps,
+        report.seq_resets,
+        report.foreign_samples,
         report.loop_allocations.count,
         report.loop_allocations.bytes,
         st.armed_cycles,

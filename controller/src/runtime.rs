@@ -38,17 +38,18 @@ use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use crate::trajectory::{Follower, TrajCounters, TrajLimits};
 use omm_shared::abi::{
     qos, Command, ControllerStatus, PlantState, Trajectory, CONTROLLER_AHC, CONTROLLER_CTC,
-    CONTROLLER_TDE, HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD, REFERENCE_SCENARIO,
-    REFERENCE_TRAJECTORY, TRAJ_REFUSED_NOT_FOLLOWING,
+    CONTROLLER_TDE, HOLD_NON_FINITE, HOLD_OUT_OF_RANGE, HOLD_SHUTDOWN, MODE_HOLD,
+    REFERENCE_SCENARIO, REFERENCE_TRAJECTORY, TRAJ_REFUSED_NOT_FOLLOWING,
 };
 use omm_shared::alloc_count::{AllocStats, LoopCounter};
-use omm_shared::ipc::{self, Receiver, Sender};
+use omm_shared::ipc::{self, KeptReceiver, Sender};
 use omm_shared::latency::{IntervalLog, IntervalLogStats, LatencyHistogram, Percentiles};
 use omm_shared::record::{self as rec, ControllerCycle};
 use omm_shared::rt::Pacer;
 use omm_shared::scenario::ControllerKind;
 use omm_shared::scenario::Desired;
 use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
+use omm_shared::trust::PeerGate;
 use serde::Serialize;
 use std::time::Duration;
 
@@ -71,6 +72,32 @@ pub trait Ports {
     fn next_trajectory(&mut self) -> Option<Trajectory> {
         None
     }
+    /// The oldest trajectory message not yet taken, with the verdict of
+    /// the checks already run on it: `None` = not checked yet (the loop
+    /// runs every check), `Some(0)` = passed the time-independent checks
+    /// ([`crate::trajectory::static_check`]), `Some(code)` = refused with
+    /// that `TRAJ_REFUSED_*` code. Real-time safe.
+    fn next_checked_trajectory(&mut self) -> Option<(Trajectory, Option<u32>)> {
+        self.next_trajectory().map(|m| (m, None))
+    }
+    /// What the trust gate of `omm/<robot>/state` saw (`foreign` samples
+    /// dropped, `rearms` to a successor plant, whether foreign samples
+    /// persist at `now_ns`). Real-time safe.
+    fn state_trust(&self, _now_ns: u64) -> StateTrust {
+        StateTrust::default()
+    }
+}
+
+/// The trust gate of `omm/<robot>/state`, as the loop reads it
+/// ([`omm_shared::trust::PeerGate`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct StateTrust {
+    /// Samples of a publisher other than the armed plant, dropped.
+    pub foreign: u64,
+    /// Times the gate re-armed to a new plant publisher.
+    pub rearms: u64,
+    /// Foreign samples persist now (the loop Holds, `HOLD_FOREIGN`).
+    pub persisting: bool,
 }
 
 /// The loop's clock.
@@ -96,29 +123,47 @@ impl Clock for MonotonicClock {
     }
 }
 
-/// iceoryx2 ports: state subscriber, command publisher, trajectory
-/// subscriber, and the status snapshot slot (published by the telemetry
-/// thread, [`crate::telemetry`]).
+/// iceoryx2 ports: state subscriber and its trust gate, command publisher,
+/// the trajectory inbox (filled by the receiver thread,
+/// [`crate::trajectory_rx`]), and the status snapshot slot (published by
+/// the telemetry thread, [`crate::telemetry`]).
 #[derive(Debug)]
 pub struct IpcPorts {
-    /// `omm/<robot>/state`.
-    pub state: Receiver<PlantState>,
+    /// `omm/<robot>/state`; a keeper thread sets up its connections
+    /// ([`omm_shared::ipc::KeptReceiver`]).
+    pub state: KeptReceiver<PlantState>,
+    /// Accepts `state` only from the plant it armed with.
+    pub state_gate: PeerGate,
+    /// A state arms the gate only if finite and within these limits.
+    pub state_limits: crate::config::Limits,
     /// `omm/<robot>/command` (the single publisher).
     pub command: Sender<Command>,
     /// The snapshot slot the telemetry thread publishes `omm/<robot>/status` from.
     pub status: std::sync::Arc<crate::telemetry::StatusSlot>,
-    /// `omm/<robot>/trajectory` (None: no trajectory subscriber).
-    pub trajectory: Option<Receiver<Trajectory>>,
+    /// Messages of `omm/<robot>/trajectory` (None: no trajectory receiver).
+    pub trajectory: Option<std::sync::Arc<crate::trajectory_rx::Inbox>>,
 }
 
 impl Ports for IpcPorts {
     #[inline]
     fn newest_state(&mut self) -> Option<PlantState> {
-        self.state.newest()
+        let limits = self.state_limits;
+        self.state
+            .newest_gated(&mut self.state_gate, ipc::monotonic_ns(), |s| {
+                crate::safety::content_check(s, &limits) & (HOLD_NON_FINITE | HOLD_OUT_OF_RANGE)
+                    == 0
+            })
     }
     #[inline]
     fn wait_state(&mut self, timeout_ns: u64) -> bool {
-        self.state.wait(Duration::from_nanos(timeout_ns))
+        // While the keeper sets up a new connection, look again soon: the
+        // state that woke us may already be waiting.
+        let t = if self.state.connections_pending() {
+            timeout_ns.min(KEEPER_RECHECK_NS)
+        } else {
+            timeout_ns
+        };
+        self.state.wait(Duration::from_nanos(t))
     }
     #[inline]
     fn drain_state_events(&mut self) {
@@ -134,16 +179,23 @@ impl Ports for IpcPorts {
         true
     }
     #[inline]
-    fn next_trajectory(&mut self) -> Option<Trajectory> {
-        let rx = self.trajectory.as_ref()?;
-        let m = rx.next();
-        if m.is_some() {
-            // The sender notifies after each send: consume those events.
-            rx.drain_events();
+    fn next_checked_trajectory(&mut self) -> Option<(Trajectory, Option<u32>)> {
+        let d = self.trajectory.as_ref()?.pop()?;
+        Some((d.msg, Some(d.verdict)))
+    }
+    #[inline]
+    fn state_trust(&self, now_ns: u64) -> StateTrust {
+        StateTrust {
+            foreign: self.state_gate.foreign(),
+            rearms: self.state_gate.rearms(),
+            persisting: self.state_gate.persisting(now_ns),
         }
-        m
     }
 }
+
+/// Longest wait for a state while the connection keeper of the state
+/// subscriber has a publisher to set up [ns].
+pub const KEEPER_RECHECK_NS: u64 = 100_000;
 
 /// Timing mode of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -386,8 +438,13 @@ pub struct RunReport {
     pub seq_gaps: u64,
     /// New states received.
     pub states_received: u64,
-    /// Times the peer's seq went down (peer restarted).
+    /// Times the peer's seq went down, or a new plant publisher was armed
+    /// (peer restarted); never counted as gaps.
     pub seq_resets: u64,
+    /// `state` samples of a publisher other than the armed plant, dropped unused.
+    pub foreign_samples: u64,
+    /// Times the state gate re-armed to a new plant publisher (the old one had left).
+    pub state_publisher_rearms: u64,
     /// Allocations of the loop thread while armed.
     pub loop_allocations: AllocStats,
     /// Tracking statistics over Run cycles with a new state, `t ≥ settle_s`.
@@ -458,6 +515,7 @@ pub struct Controller<P: Ports, C: Clock> {
     rec: Option<CycleRecorder>,
     wake_latency_last: u64,
     wake_last_ns: u64,
+    trust: StateTrust,
 }
 
 impl<P: Ports, C: Clock> std::fmt::Debug for Controller<P, C> {
@@ -534,6 +592,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             rec: None,
             wake_latency_last: 0,
             wake_last_ns: 0,
+            trust: StateTrust::default(),
             cfg,
         }
     }
@@ -575,7 +634,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         match self.reference {
             Reference::Scenario => {
                 for _ in 0..qos::TRAJECTORY_SUBSCRIBER_BUFFER {
-                    let Some(m) = self.ports.next_trajectory() else {
+                    let Some((m, _)) = self.ports.next_checked_trajectory() else {
                         break;
                     };
                     self.follower.refuse(m.seq, TRAJ_REFUSED_NOT_FOLLOWING);
@@ -589,10 +648,18 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     return;
                 }
                 for _ in 0..qos::TRAJECTORY_SUBSCRIBER_BUFFER {
-                    let Some(m) = self.ports.next_trajectory() else {
+                    let Some((m, verdict)) = self.ports.next_checked_trajectory() else {
                         break;
                     };
-                    let outcome = self.follower.offer(&m, now).err().unwrap_or(0);
+                    let result = match verdict {
+                        None => self.follower.offer(&m, now),
+                        Some(0) => self.follower.offer_prechecked(&m, now),
+                        Some(code) => {
+                            self.follower.refuse(m.seq, code);
+                            Err(code)
+                        }
+                    };
+                    let outcome = result.err().unwrap_or(0);
                     if let Some(r) = self.rec.as_mut() {
                         r.trajectory(&m, outcome);
                     }
@@ -742,7 +809,15 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     ///
     /// Real-time safe: no allocation, no lock.
     pub fn cycle(&mut self, t_read_ns: u64, received: Option<PlantState>) -> Command {
-        let v = self.safety.tick(t_read_ns, received.as_ref());
+        let trust = self.ports.state_trust(t_read_ns);
+        if trust.rearms != self.trust.rearms {
+            // The gate took a new plant publisher (the armed one had left).
+            self.safety.note_new_peer();
+        }
+        self.trust = trust;
+        let v = self
+            .safety
+            .tick_with(t_read_ns, received.as_ref(), trust.persisting);
         let last = self.safety.last_state().copied();
         self.poll_trajectories(last.as_ref());
         let mut reason = v.hold_reason;
@@ -938,6 +1013,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         };
         s.traj_pending = f.pending() as u32;
         s._pad2 = 0;
+        s.foreign_samples = self.trust.foreign;
+        s.seq_resets = c.seq_resets;
     }
 
     fn publish_status(&mut self, now_ns: u64, reason: u32) {
@@ -1131,6 +1208,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             seq_gaps: c.seq_gaps,
             states_received: c.states,
             seq_resets: c.seq_resets,
+            foreign_samples: self.trust.foreign,
+            state_publisher_rearms: self.trust.rearms,
             loop_allocations: self.alloc.total(),
             tracking: self.tracking.finish().into(),
             latency_ns: LatencySummary {

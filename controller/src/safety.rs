@@ -17,16 +17,22 @@
 //!   states have arrived; the N-th of them is answered with Run, and the
 //!   verdict says `rearmed` so that the law can forget its filter history.
 //!
+//! * foreign samples on `omm/<robot>/state` persist
+//!   ([`omm_shared::trust::PeerGate::persisting`], told by the loop) ⇒
+//!   Hold, [`HOLD_FOREIGN`].
+//!
 //! Seq gaps (states skipped because newest wins) are counted, not treated as
-//! faults; a seq that goes *down* is a restarted peer, not a gap. A
-//! transition Run → Hold counts as one fault. Nothing here ever fails.
+//! faults; a seq that goes *down* is a restarted peer, not a gap, and so is
+//! the first state of a new plant publisher ([`Safety::note_new_peer`]):
+//! both count one `seq_reset` and no gap. The gap count saturates, it never
+//! wraps. A transition Run → Hold counts as one fault. Nothing here ever fails.
 //!
 //! Real-time safe: no allocation, no lock.
 
 use crate::config::Limits;
 use omm_shared::abi::{
-    PlantState, HOLD_NON_FINITE, HOLD_NO_STATE, HOLD_OUT_OF_RANGE, HOLD_PLANT_FAULT, HOLD_REARMING,
-    HOLD_SEQ_STUCK, HOLD_STALE, STATUS_ACTUATOR_FAULT, STATUS_ESTOP,
+    PlantState, HOLD_FOREIGN, HOLD_NON_FINITE, HOLD_NO_STATE, HOLD_OUT_OF_RANGE, HOLD_PLANT_FAULT,
+    HOLD_REARMING, HOLD_SEQ_STUCK, HOLD_STALE, STATUS_ACTUATOR_FAULT, STATUS_ESTOP,
 };
 
 /// Parameters of the safety logic.
@@ -66,7 +72,7 @@ pub struct SafetyCounters {
     pub seq_gaps: u64,
     /// New states received (distinct seqs).
     pub states: u64,
-    /// Times the peer's seq went down (peer restarted).
+    /// Times the peer's seq went down, or a new peer was armed (restarts).
     pub seq_resets: u64,
 }
 
@@ -80,6 +86,8 @@ pub struct Safety {
     armed: bool,
     good_streak: u32,
     counters: SafetyCounters,
+    /// The next state comes from a new publisher (a restarted plant).
+    new_peer: bool,
 }
 
 /// `HOLD_*` bits of a state's content (finiteness, limits, plant status).
@@ -124,7 +132,15 @@ impl Safety {
             armed: false,
             good_streak: 0,
             counters: SafetyCounters::default(),
+            new_peer: false,
         }
+    }
+
+    /// The next state received comes from a new publisher (the trust gate
+    /// re-armed to a restarted plant): it counts as a seq reset, never as
+    /// a gap, whatever its seq. Real-time safe.
+    pub fn note_new_peer(&mut self) {
+        self.new_peer = true;
     }
 
     /// The configuration.
@@ -157,16 +173,41 @@ impl Safety {
     ///
     /// Real-time safe: no allocation, no lock.
     pub fn tick(&mut self, now_ns: u64, received: Option<&PlantState>) -> Verdict {
+        self.tick_with(now_ns, received, false)
+    }
+
+    /// [`Safety::tick`], told whether foreign samples on the state service
+    /// persist now (then Hold, [`HOLD_FOREIGN`]).
+    ///
+    /// Real-time safe: no allocation, no lock.
+    pub fn tick_with(
+        &mut self,
+        now_ns: u64,
+        received: Option<&PlantState>,
+        foreign_persisting: bool,
+    ) -> Verdict {
         let mut fresh = false;
         if let Some(s) = received {
             let prev = self.last.map(|p| p.seq);
-            if prev != Some(s.seq) {
+            if self.new_peer && prev.is_some() {
+                // A new publisher: a restart, whatever its seq says.
+                self.new_peer = false;
+                fresh = true;
+                self.counters.states += 1;
+                self.counters.seq_resets += 1;
+                self.last_seq_change_ns = now_ns;
+            } else if prev != Some(s.seq) {
+                self.new_peer = false;
                 fresh = true;
                 self.counters.states += 1;
                 match prev {
                     // `s.seq > p` first, so `s.seq - p - 1` cannot overflow
-                    // (not even at `p = u64::MAX − 1`, nor wrap at `u64::MAX`).
-                    Some(p) if s.seq > p => self.counters.seq_gaps += s.seq - p - 1,
+                    // (not even at `p = u64::MAX − 1`, nor wrap at `u64::MAX`);
+                    // the sum saturates.
+                    Some(p) if s.seq > p => {
+                        self.counters.seq_gaps =
+                            self.counters.seq_gaps.saturating_add(s.seq - p - 1)
+                    }
                     Some(p) if s.seq < p => self.counters.seq_resets += 1,
                     _ => {}
                 }
@@ -176,6 +217,9 @@ impl Safety {
         }
 
         let mut reason = 0;
+        if foreign_persisting {
+            reason |= HOLD_FOREIGN;
+        }
         match &self.last {
             None => reason |= HOLD_NO_STATE,
             Some(s) => {
@@ -360,6 +404,50 @@ mod tests {
         s.tick(3_000, Some(&state(1, 3_000)));
         assert_eq!(s.counters().seq_resets, 1);
         assert_eq!(s.counters().seq_gaps, 1);
+    }
+
+    #[test]
+    fn a_new_peer_is_a_reset_never_a_gap_and_gaps_saturate() {
+        let mut s = Safety::new(cfg());
+        feed(&mut s, 1..=5);
+        // A new publisher whose seq happens to be far ahead: a reset, no gap.
+        s.note_new_peer();
+        let v = s.tick(6 * MS, Some(&state(u64::MAX - 1, 6 * MS)));
+        assert!(v.fresh && v.run);
+        assert_eq!(s.counters().seq_resets, 1);
+        assert_eq!(s.counters().seq_gaps, 0);
+        // ... and one whose seq equals the last one is still a new state.
+        s.note_new_peer();
+        let v = s.tick(7 * MS, Some(&state(u64::MAX - 1, 7 * MS)));
+        assert!(v.fresh);
+        assert_eq!(s.counters().seq_resets, 2);
+        // Huge forward jumps add up without wrapping.
+        let mut g = Safety::new(cfg());
+        for (k, seq) in [1, u64::MAX / 2, 2, u64::MAX - 1, 3, u64::MAX]
+            .iter()
+            .enumerate()
+        {
+            g.tick(k as u64 * MS, Some(&state(*seq, k as u64 * MS)));
+        }
+        assert_eq!(g.counters().seq_gaps, u64::MAX, "saturated, not wrapped");
+        assert_eq!(g.counters().seq_resets, 2);
+    }
+
+    #[test]
+    fn persisting_foreign_samples_hold_and_good_states_rearm_after() {
+        let mut s = Safety::new(cfg());
+        feed(&mut s, 1..=5);
+        let v = s.tick_with(6 * MS, Some(&state(6, 6 * MS)), true);
+        assert!(!v.run && v.fault);
+        assert_eq!(v.hold_reason, HOLD_FOREIGN);
+        let v = s.tick_with(7 * MS, Some(&state(7, 7 * MS)), true);
+        assert!(!v.run && !v.fault);
+        let v: Vec<Verdict> = (8..=10)
+            .map(|k| s.tick_with(k * MS, Some(&state(k, k * MS)), false))
+            .collect();
+        assert!(!v[0].run && v[0].hold_reason == HOLD_REARMING);
+        assert!(v[2].run && v[2].rearmed);
+        assert_eq!(s.counters().faults, 1);
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //!
 //! The loop leaves a [`ControllerStatus`] snapshot in a [`StatusSlot`] every
 //! cycle: a single-slot sequence lock (one writer, any number of readers) of
-//! 40 atomic words — a copy, no allocation, no lock, no syscall. A
+//! 42 atomic words — a copy, no allocation, no lock, no syscall. A
 //! non-real-time thread ([`run_publisher`]) reads the newest snapshot at a
 //! configured rate (default 10 Hz) and publishes it on `omm/<robot>/status`.
 //!
@@ -55,7 +55,7 @@ impl StatusSlot {
         }
     }
 
-    /// Leaves a snapshot. Only one thread may write. Real-time safe: 40
+    /// Leaves a snapshot. Only one thread may write. Real-time safe: 42
     /// relaxed stores and three on the version, no allocation, no lock.
     #[inline]
     pub fn write(&self, s: &ControllerStatus) {

@@ -190,7 +190,7 @@ struct Pending {
     msg: Trajectory,
 }
 
-/// Counters of the follower (for `ControllerStatus.v2` and the summary).
+/// Counters of the follower (for `ControllerStatus.v3` and the summary).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 pub struct TrajCounters {
     /// Messages accepted (spliced in).
@@ -313,7 +313,21 @@ impl Follower {
     /// for its start; `Err(TRAJ_REFUSED_*)` (counted) when refused, and
     /// then nothing changes. Real-time safe.
     pub fn offer(&mut self, msg: &Trajectory, now_ns: u64) -> Result<(), u32> {
-        match self.check(msg, now_ns) {
+        let checked = static_check(&self.limits, msg).and_then(|()| self.time_check(msg, now_ns));
+        self.enqueue(msg, checked)
+    }
+
+    /// As [`Follower::offer`] for a message that already passed
+    /// [`static_check`] against this follower's limits (the receiver thread
+    /// ran it): only the checks that need the trajectory time run here.
+    /// Real-time safe.
+    pub fn offer_prechecked(&mut self, msg: &Trajectory, now_ns: u64) -> Result<(), u32> {
+        let checked = self.time_check(msg, now_ns);
+        self.enqueue(msg, checked)
+    }
+
+    fn enqueue(&mut self, msg: &Trajectory, checked: Result<u64, u32>) -> Result<(), u32> {
+        match checked {
             Ok(start_ns) => {
                 // A new message supersedes those starting at or after its start.
                 let mut k = 0;
@@ -349,46 +363,10 @@ impl Follower {
         self.n_pending -= 1;
     }
 
-    /// The receipt checks; the absolute start time on success.
-    fn check(&self, m: &Trajectory, now_ns: u64) -> Result<u64, u32> {
+    /// The receipt checks that need the trajectory time `now_ns` (the
+    /// message passed [`static_check`]); the absolute start time on success.
+    fn time_check(&self, m: &Trajectory, now_ns: u64) -> Result<u64, u32> {
         let n = m.n_points as usize;
-        if n == 0 || n > TRAJ_MAX_POINTS || m.flags & !(TRAJ_FLAG_QD | TRAJ_FLAG_QDD) != 0 {
-            return Err(TRAJ_REFUSED_N_POINTS);
-        }
-        let has_qd = m.flags & TRAJ_FLAG_QD != 0;
-        let has_qdd = m.flags & TRAJ_FLAG_QDD != 0;
-        for k in 0..n {
-            let bad = m.q[k].iter().any(|x| !x.is_finite())
-                || (has_qd && m.qd[k].iter().any(|x| !x.is_finite()))
-                || (has_qdd && m.qdd[k].iter().any(|x| !x.is_finite()));
-            if bad {
-                return Err(TRAJ_REFUSED_NON_FINITE);
-            }
-        }
-        for k in 1..n {
-            if m.time_from_start_ns[k] <= m.time_from_start_ns[k - 1] {
-                return Err(TRAJ_REFUSED_TIMES);
-            }
-        }
-        let l = &self.limits;
-        for k in 0..n {
-            for i in 0..6 {
-                if m.q[k][i] < l.position_min[i] || m.q[k][i] > l.position_max[i] {
-                    return Err(TRAJ_REFUSED_ENVELOPE);
-                }
-                if has_qd && m.qd[k][i].abs() > l.max_rate[i] {
-                    return Err(TRAJ_REFUSED_RATE);
-                }
-            }
-        }
-        for k in 1..n {
-            let h = (m.time_from_start_ns[k] - m.time_from_start_ns[k - 1]) as f64 * 1e-9;
-            for i in 0..6 {
-                if (m.q[k][i] - m.q[k - 1][i]).abs() > l.max_rate[i] * h {
-                    return Err(TRAJ_REFUSED_RATE);
-                }
-            }
-        }
         let start_ns = if m.start_time_ns == 0 {
             now_ns
         } else {
@@ -518,6 +496,51 @@ impl Follower {
     pub fn sample(&self, t_ns: u64) -> Desired {
         self.path.sample(t_ns)
     }
+}
+
+/// The receipt checks that do not depend on time: point count and flags,
+/// finite values, strictly increasing times, the position envelope and the
+/// rate limits of `l`. `Err(TRAJ_REFUSED_*)` names the first failure.
+/// Real-time safe (also run by the receiver thread, `crate::trajectory_rx`).
+pub fn static_check(l: &TrajLimits, m: &Trajectory) -> Result<(), u32> {
+    let n = m.n_points as usize;
+    if n == 0 || n > TRAJ_MAX_POINTS || m.flags & !(TRAJ_FLAG_QD | TRAJ_FLAG_QDD) != 0 {
+        return Err(TRAJ_REFUSED_N_POINTS);
+    }
+    let has_qd = m.flags & TRAJ_FLAG_QD != 0;
+    let has_qdd = m.flags & TRAJ_FLAG_QDD != 0;
+    for k in 0..n {
+        let bad = m.q[k].iter().any(|x| !x.is_finite())
+            || (has_qd && m.qd[k].iter().any(|x| !x.is_finite()))
+            || (has_qdd && m.qdd[k].iter().any(|x| !x.is_finite()));
+        if bad {
+            return Err(TRAJ_REFUSED_NON_FINITE);
+        }
+    }
+    for k in 1..n {
+        if m.time_from_start_ns[k] <= m.time_from_start_ns[k - 1] {
+            return Err(TRAJ_REFUSED_TIMES);
+        }
+    }
+    for k in 0..n {
+        for i in 0..6 {
+            if m.q[k][i] < l.position_min[i] || m.q[k][i] > l.position_max[i] {
+                return Err(TRAJ_REFUSED_ENVELOPE);
+            }
+            if has_qd && m.qd[k][i].abs() > l.max_rate[i] {
+                return Err(TRAJ_REFUSED_RATE);
+            }
+        }
+    }
+    for k in 1..n {
+        let h = (m.time_from_start_ns[k] - m.time_from_start_ns[k - 1]) as f64 * 1e-9;
+        for i in 0..6 {
+            if (m.q[k][i] - m.q[k - 1][i]).abs() > l.max_rate[i] * h {
+                return Err(TRAJ_REFUSED_RATE);
+            }
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -135,6 +135,7 @@ use omm_shared::record::ring::RingWriter;
 use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
 use omm_shared::rt;
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
+use omm_shared::trust::PeerGate;
 use std::fmt;
 use std::path::Path;
 use std::time::Duration;
@@ -535,6 +536,12 @@ pub struct BridgeStats {
     pub states_published: u64,
     /// Failed sends (iceoryx2 errors; counted, never fatal).
     pub send_errors: u64,
+    /// Commands of a publisher other than the armed controller, dropped
+    /// unused (`omm_shared::trust`; with `max_publishers = 1` on the command
+    /// service only a predecessor's leftovers can be foreign).
+    pub foreign_commands: u64,
+    /// Times the command gate re-armed to a new controller (the previous one had left).
+    pub command_publisher_changes: u64,
 }
 
 /// Everything a finished run reports.
@@ -627,6 +634,8 @@ pub struct Bridge<B: Backend> {
     backend: B,
     state_tx: Sender<PlantState>,
     cmd_rx: Receiver<Command>,
+    /// Accepts commands only from the controller it armed with.
+    cmd_gate: PeerGate,
     presence: Presence,
     state: PlantState,
     last_cmd: Option<Command>,
@@ -696,11 +705,13 @@ impl<B: Backend> Bridge<B> {
         }
         let cmd_rx = cmd_ch.receiver()?;
         let alloc = LoopCounter::new(cfg.alloc_warmup_cycles);
+        let cmd_gate = PeerGate::new(3 * cfg.period_ns);
         Ok(Self {
             cfg,
             backend,
             state_tx,
             cmd_rx,
+            cmd_gate,
             presence,
             state: PlantState::zeroed(),
             last_cmd: None,
@@ -879,10 +890,21 @@ impl<B: Backend> Bridge<B> {
         self.alloc.cycle_done();
     }
 
+    /// The newest command of the armed controller (others are dropped and
+    /// counted). Real-time safe.
+    fn newest_command(&mut self) -> Option<Command> {
+        let c = self
+            .cmd_rx
+            .newest_gated(&mut self.cmd_gate, monotonic_ns(), Command::is_finite);
+        self.stats.foreign_commands = self.cmd_gate.foreign();
+        self.stats.command_publisher_changes = self.cmd_gate.rearms();
+        c
+    }
+
     /// Takes every command received so far (newest wins) into `last_cmd`;
     /// true when one of them answers state `k`. Real-time safe.
     fn take_commands(&mut self, k: u64, now_ns: u64) -> bool {
-        let Some(cmd) = self.cmd_rx.newest() else {
+        let Some(cmd) = self.newest_command() else {
             return false;
         };
         self.on_command(&cmd, now_ns);
@@ -1023,7 +1045,7 @@ impl<B: Backend> Bridge<B> {
             if stop() {
                 return Err(());
             }
-            if let Some(cmd) = self.cmd_rx.newest() {
+            if let Some(cmd) = self.newest_command() {
                 let now = monotonic_ns();
                 self.on_command(&cmd, now);
                 self.peer_running = cmd.mode == MODE_RUN;
@@ -1106,6 +1128,8 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         "states_answered": s.states_answered,
         "unmatched_commands": s.unmatched_commands,
         "discarded_commands": s.discarded_commands,
+        "foreign_commands": s.foreign_commands,
+        "command_publisher_changes": s.command_publisher_changes,
         "lockstep_timeouts": s.lockstep_timeouts,
         "peer_waits": s.peer_waits,
         "states_published": s.states_published,

@@ -183,6 +183,8 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 #define OMM_HOLD_PLANT_FAULT (UINT32_C(1) << 6)
 /** `ControllerStatus.hold_reason` bit: shutting down (final Hold). */
 #define OMM_HOLD_SHUTDOWN (UINT32_C(1) << 7)
+/** `ControllerStatus.hold_reason` bit: samples from a publisher other than the armed one kept arriving on `omm/<robot>/state` for longer than `state_timeout`. */
+#define OMM_HOLD_FOREIGN (UINT32_C(1) << 8)
 
 /** `ControllerStatus.controller`: adaptive hybrid controller (CTC + RBFNN). */
 #define OMM_CONTROLLER_AHC UINT32_C(0)
@@ -199,12 +201,13 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 #define OMM_TRAJ_REFUSAL_REASONS 9u
 
 /** The ABI type name of `omm_ControllerStatus`, identical in every language binding. */
-#define OMM_CONTROLLER_STATUS_TYPE_NAME "omm::ControllerStatus.v2"
+#define OMM_CONTROLLER_STATUS_TYPE_NAME "omm::ControllerStatus.v3"
 
 /**
  * Low-rate status of the controller for monitors
- * (type name `omm::ControllerStatus.v2`, 320 bytes). Offsets 0..192 are those of
- * `ControllerStatus.v1`; v2 adds the trajectory fields.
+ * (type name `omm::ControllerStatus.v3`, 336 bytes). Offsets 0..192 are those of
+ * `ControllerStatus.v1`; v2 added the trajectory fields (192..320); v3 adds
+ * `foreign_samples` and `seq_resets` (320..336).
  *
  * | offset | field | type | meaning |
  * |---|---|---|---|
@@ -237,6 +240,8 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
  * | 308 | reference | u32 | `OMM_REFERENCE_SCENARIO` or `OMM_REFERENCE_TRAJECTORY` |
  * | 312 | traj_pending | u32 | accepted messages waiting for their start |
  * | 316 | _pad2 | u32 | 0 |
+ * | 320 | foreign_samples | u64 | `state` samples from a publisher other than the armed one, dropped unused |
+ * | 328 | seq_resets | u64 | times the state's seq went down or a new plant publisher was armed |
  */
 typedef struct omm_ControllerStatus {
     /** +1 per status sample, starts at 1. */
@@ -297,9 +302,13 @@ typedef struct omm_ControllerStatus {
     uint32_t traj_pending;
     /** Explicit padding, always 0. */
     uint32_t _pad2;
+    /** `state` samples from a publisher other than the armed one (dropped, never used). */
+    uint64_t foreign_samples;
+    /** Times the state's seq went down, or a new plant publisher was armed (restarts). */
+    uint64_t seq_resets;
 } omm_ControllerStatus;
 
-OMM_STATIC_ASSERT(sizeof(omm_ControllerStatus) == 320, "omm_ControllerStatus must be 320 bytes");
+OMM_STATIC_ASSERT(sizeof(omm_ControllerStatus) == 336, "omm_ControllerStatus must be 336 bytes");
 OMM_STATIC_ASSERT(OMM_ALIGNOF(omm_ControllerStatus) == 8,
                   "omm_ControllerStatus must be 8-byte aligned");
 OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, seq) == 0, "omm_ControllerStatus.seq");
@@ -349,6 +358,10 @@ OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, traj_pending) == 312,
                   "omm_ControllerStatus.traj_pending");
 OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, _pad2) == 316,
                   "omm_ControllerStatus._pad2");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, foreign_samples) == 320,
+                  "omm_ControllerStatus.foreign_samples");
+OMM_STATIC_ASSERT(offsetof(omm_ControllerStatus, seq_resets) == 328,
+                  "omm_ControllerStatus.seq_resets");
 
 /* ------------------------------------------------------------------------ */
 /* Trajectory                                                                */

@@ -51,6 +51,7 @@ __all__ = [
     "HOLD_REARMING",
     "HOLD_PLANT_FAULT",
     "HOLD_SHUTDOWN",
+    "HOLD_FOREIGN",
     "CONTROLLER_AHC",
     "CONTROLLER_CTC",
     "REFERENCE_SCENARIO",
@@ -240,6 +241,8 @@ HOLD_REARMING = 1 << 5
 HOLD_PLANT_FAULT = 1 << 6
 #: ``ControllerStatus.hold_reason`` bit: shutting down (final Hold).
 HOLD_SHUTDOWN = 1 << 7
+#: ``ControllerStatus.hold_reason`` bit: samples from a publisher other than the armed one kept arriving on ``omm/<robot>/state`` for longer than ``state_timeout``.
+HOLD_FOREIGN = 1 << 8
 
 #: ``ControllerStatus.controller``: adaptive hybrid controller (CTC + RBFNN).
 CONTROLLER_AHC = 0
@@ -260,8 +263,9 @@ TRAJ_REFUSAL_REASONS = 9
 
 class ControllerStatus(ctypes.Structure):
     """Low-rate status of the controller for monitors
-    (type name ``omm::ControllerStatus.v2``, 320 bytes). Offsets 0..192 are
-    those of ``ControllerStatus.v1``; v2 adds the trajectory fields.
+    (type name ``omm::ControllerStatus.v3``, 336 bytes). Offsets 0..192 are
+    those of ``ControllerStatus.v1``; v2 added the trajectory fields
+    (192..320); v3 adds ``foreign_samples`` and ``seq_resets`` (320..336).
 
     ====== ====================== ========= ===================================    """
 
@@ -295,12 +299,14 @@ class ControllerStatus(ctypes.Structure):
         ("reference", _u32),
         ("traj_pending", _u32),
         ("_pad2", _u32),
+        ("foreign_samples", _u64),
+        ("seq_resets", _u64),
     ]
 
     @staticmethod
     def type_name() -> str:
         """The ABI type name iceoryx2 matches against the Rust ``#[type_name]``."""
-        return "omm::ControllerStatus.v2"
+        return "omm::ControllerStatus.v3"
 
 
 # ---------------------------------------------------------------------------

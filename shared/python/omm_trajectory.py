@@ -4,7 +4,7 @@
 The Python twin of ``omm trajectory send``: the same messages
 (``omm::Trajectory.v1`` on ``omm/<robot>/trajectory``), the same streaming of
 more than 64 points and the same verdicts read from
-``omm::ControllerStatus.v2`` on ``omm/<robot>/status``. Needs the official
+``omm::ControllerStatus.v3`` on ``omm/<robot>/status``. Needs the official
 iceoryx2 Python package at the version the Rust side pins
 (``iceoryx2==0.9.3``, see ``examples/python-bridge/requirements.txt``).
 

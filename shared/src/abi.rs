@@ -188,6 +188,10 @@ pub const HOLD_REARMING: u32 = 1 << 5;
 pub const HOLD_PLANT_FAULT: u32 = 1 << 6;
 /// `ControllerStatus.hold_reason` bit: shutting down (final Hold).
 pub const HOLD_SHUTDOWN: u32 = 1 << 7;
+/// `ControllerStatus.hold_reason` bit: samples from a publisher other than
+/// the armed one kept arriving on `omm/<robot>/state` for longer than
+/// `state_timeout` (`docs/safety.md`, "One trusted peer").
+pub const HOLD_FOREIGN: u32 = 1 << 8;
 
 /// `ControllerStatus.controller`: adaptive hybrid controller (CTC + RBFNN).
 pub const CONTROLLER_AHC: u32 = 0;
@@ -202,8 +206,9 @@ pub const REFERENCE_SCENARIO: u32 = 0;
 pub const REFERENCE_TRAJECTORY: u32 = 1;
 
 /// Low-rate status of the controller for monitors
-/// (type name `omm::ControllerStatus.v2`, 320 bytes). Offsets 0..192 are
-/// those of `ControllerStatus.v1`; v2 adds the trajectory fields.
+/// (type name `omm::ControllerStatus.v3`, 336 bytes). Offsets 0..192 are
+/// those of `ControllerStatus.v1`; v2 added the trajectory fields
+/// (192..320); v3 adds `foreign_samples` and `seq_resets` (320..336).
 ///
 /// | offset | field | type | meaning |
 /// |---|---|---|---|
@@ -236,8 +241,10 @@ pub const REFERENCE_TRAJECTORY: u32 = 1;
 /// | 308 | reference | u32 | `REFERENCE_SCENARIO` or `REFERENCE_TRAJECTORY` |
 /// | 312 | traj_pending | u32 | accepted messages waiting for their start time |
 /// | 316 | _pad2 | u32 | 0 |
+/// | 320 | foreign_samples | u64 | `state` samples from a publisher other than the armed one, dropped unused |
+/// | 328 | seq_resets | u64 | times the armed publisher's seq went down or a new plant was armed (a restart, never counted as gaps) |
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend, serde::Serialize)]
-#[type_name("omm::ControllerStatus.v2")]
+#[type_name("omm::ControllerStatus.v3")]
 #[repr(C)]
 pub struct ControllerStatus {
     /// +1 per status sample, starts at 1.
@@ -298,11 +305,15 @@ pub struct ControllerStatus {
     pub traj_pending: u32,
     /// Explicit padding, always 0.
     pub _pad2: u32,
+    /// `state` samples from a publisher other than the armed one (dropped, never used).
+    pub foreign_samples: u64,
+    /// Times the state's seq went down, or a new plant publisher was armed (restarts).
+    pub seq_resets: u64,
 }
 
 impl ControllerStatus {
     /// The ABI type name, identical in every language binding.
-    pub const TYPE_NAME: &'static str = "omm::ControllerStatus.v2";
+    pub const TYPE_NAME: &'static str = "omm::ControllerStatus.v3";
 
     /// An all-zero sample.
     pub const fn zeroed() -> Self {
@@ -336,6 +347,8 @@ impl ControllerStatus {
             reference: REFERENCE_SCENARIO,
             traj_pending: 0,
             _pad2: 0,
+            foreign_samples: 0,
+            seq_resets: 0,
         }
     }
 }
@@ -584,7 +597,7 @@ mod tests {
         assert_eq!(offset_of!(ControllerStatus, controller), 180);
         assert_eq!(offset_of!(ControllerStatus, hold_reason), 184);
         assert_eq!(offset_of!(ControllerStatus, _pad), 188);
-        assert_eq!(size_of::<ControllerStatus>(), 320);
+        assert_eq!(size_of::<ControllerStatus>(), 336);
         assert_eq!(offset_of!(ControllerStatus, traj_active_seq), 192);
         assert_eq!(offset_of!(ControllerStatus, traj_time_left_ns), 200);
         assert_eq!(offset_of!(ControllerStatus, traj_accepted), 208);
@@ -595,6 +608,8 @@ mod tests {
         assert_eq!(offset_of!(ControllerStatus, reference), 308);
         assert_eq!(offset_of!(ControllerStatus, traj_pending), 312);
         assert_eq!(offset_of!(ControllerStatus, _pad2), 316);
+        assert_eq!(offset_of!(ControllerStatus, foreign_samples), 320);
+        assert_eq!(offset_of!(ControllerStatus, seq_resets), 328);
     }
 
     #[test]
@@ -629,12 +644,12 @@ mod tests {
             );
             assert_eq!(
                 <ControllerStatus as iceoryx2::prelude::ZeroCopySend>::type_name(),
-                "omm::ControllerStatus.v2"
+                "omm::ControllerStatus.v3"
             );
         }
         assert_eq!(PlantState::TYPE_NAME, "omm::PlantState.v1");
         assert_eq!(Command::TYPE_NAME, "omm::Command.v1");
-        assert_eq!(ControllerStatus::TYPE_NAME, "omm::ControllerStatus.v2");
+        assert_eq!(ControllerStatus::TYPE_NAME, "omm::ControllerStatus.v3");
     }
 
     #[test]

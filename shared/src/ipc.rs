@@ -30,6 +30,22 @@ use std::time::Duration;
 /// The service variant used everywhere (inter-process).
 pub type Ipc = ipc::Service;
 
+/// The same inter-process service with thread-safe ports (the same shared
+/// memory layout: its ports talk to [`Ipc`] ports), for the one subscriber
+/// whose connections a second thread keeps up to date ([`KeptReceiver`]).
+pub type IpcThreadsafe = ipc_threadsafe::Service;
+
+/// Creates a node for thread-safe ports ([`IpcThreadsafe`]).
+pub fn create_threadsafe_node(name: &str, cfg: &Config) -> Result<Node<IpcThreadsafe>, IpcError> {
+    let node_name = NodeName::new(name).map_err(|e| other(format!("node name '{name}'"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<IpcThreadsafe>()
+        .map_err(|e| other(format!("creating node '{name}'"), e))
+}
+
 /// An iceoryx2 node (re-exported so that users of this module need no
 /// direct iceoryx2 dependency).
 pub use iceoryx2::prelude::Node;
@@ -212,7 +228,7 @@ pub fn cleanup_dead_nodes(cfg: &Config) -> (usize, usize) {
 /// A topic: the publish-subscribe service and its event service of the same name.
 pub struct Channel<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
     name: String,
-    ps: PubSubFactory<T>,
+    ps: std::sync::Arc<PubSubFactory<T>>,
     ev: EventFactory,
 }
 
@@ -295,7 +311,7 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
             })?;
         Ok(Self {
             name: name.to_string(),
-            ps,
+            ps: std::sync::Arc::new(ps),
             ev,
         })
     }
@@ -364,8 +380,231 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
             subscriber,
             listener,
             fd,
+            ps: std::sync::Arc::clone(&self.ps),
         })
     }
+}
+
+/// A subscriber whose connection set-up runs on another thread.
+///
+/// In iceoryx2 0.9.3 a subscriber connects to a publisher that appeared
+/// (and disconnects from one that left) inside its next `receive()`, which
+/// allocates: a second publisher on `omm/<robot>/state` made the loop
+/// allocate 70 times (issue 24). Here the subscriber is a thread-safe port
+/// shared with a [`ConnectionKeeper`], which a non-real-time thread runs:
+/// it calls `update_connections()` every `poll` and then publishes the
+/// publisher count it has set up. [`KeptReceiver::newest_gated`] reads the
+/// service's publisher count first (an atomic load in shared memory) and,
+/// while it differs from the keeper's, receives nothing (counted in
+/// [`KeptReceiver::deferred`]): the keeper sets the connection up, then the
+/// loop reads again. What is left on the loop thread (`docs/abi.md`,
+/// "Connection set-up"): a change that keeps the count (one publisher
+/// leaves and another arrives between two keeper polls), and a change that
+/// lands between the count check and `receive()`.
+pub struct KeptReceiver<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: std::sync::Arc<Subscriber<IpcThreadsafe, T, ()>>,
+    ps: std::sync::Arc<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<IpcThreadsafe, T, ()>,
+    >,
+    listener: Listener<Ipc>,
+    fd: i32,
+    reconciled: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    deferred: u64,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for KeptReceiver<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("KeptReceiver")
+            .field("deferred", &self.deferred)
+            .finish()
+    }
+}
+
+/// The other half of a [`KeptReceiver`]: keeps its connections up to date.
+/// Runs on a non-real-time thread ([`ConnectionKeeper::run`]).
+pub struct ConnectionKeeper<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: std::sync::Arc<Subscriber<IpcThreadsafe, T, ()>>,
+    ps: std::sync::Arc<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<IpcThreadsafe, T, ()>,
+    >,
+    reconciled: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+    updates: u64,
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for ConnectionKeeper<T> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("ConnectionKeeper")
+            .field("updates", &self.updates)
+            .finish()
+    }
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> ConnectionKeeper<T> {
+    /// One poll: sets up the connections to the publishers present now,
+    /// then publishes their count. Returns true when the count changed.
+    /// Not real-time safe (allocates while it connects).
+    pub fn poll(&mut self) -> bool {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        use std::sync::atomic::Ordering;
+        let n = self.ps.dynamic_config().number_of_publishers();
+        let _ = self.subscriber.update_connections();
+        let before = self.reconciled.swap(n, Ordering::AcqRel);
+        if before != n {
+            self.updates += 1;
+        }
+        before != n
+    }
+
+    /// Polls every `poll` until `stop()`; returns the number of count changes seen.
+    pub fn run(mut self, poll: Duration, stop: impl Fn() -> bool) -> u64 {
+        while !stop() {
+            self.poll();
+            std::thread::sleep(poll);
+        }
+        self.updates
+    }
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
+    /// A subscriber + listener whose connection set-up runs on another
+    /// thread: the [`KeptReceiver`] for the loop and its
+    /// [`ConnectionKeeper`]. `node` is a thread-safe node of the same
+    /// process; the service must exist (this channel opened it).
+    pub fn kept_receiver(
+        &self,
+        node: &Node<IpcThreadsafe>,
+    ) -> Result<(KeptReceiver<T>, ConnectionKeeper<T>), IpcError> {
+        let sn = ServiceName::new(&self.name)
+            .map_err(|e| other(format!("service name '{}'", self.name), e))?;
+        let ps = node
+            .service_builder(&sn)
+            .publish_subscribe::<T>()
+            .open()
+            .map_err(|e| {
+                other(
+                    format!("{}: opening the service (thread-safe ports)", self.name),
+                    e,
+                )
+            })?;
+        let subscriber = ps
+            .subscriber_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating subscriber", self.name), e))?;
+        let listener = self
+            .ev
+            .listener_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating listener", self.name), e))?;
+        // SAFETY: as in `Channel::receiver`.
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        let subscriber = std::sync::Arc::new(subscriber);
+        let ps = std::sync::Arc::new(ps);
+        let reconciled = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(
+            ps.dynamic_config().number_of_publishers(),
+        ));
+        let mut keeper = ConnectionKeeper {
+            subscriber: std::sync::Arc::clone(&subscriber),
+            ps: std::sync::Arc::clone(&ps),
+            reconciled: std::sync::Arc::clone(&reconciled),
+            updates: 0,
+        };
+        keeper.poll();
+        Ok((
+            KeptReceiver {
+                subscriber,
+                ps,
+                listener,
+                fd,
+                reconciled,
+                deferred: 0,
+            },
+            keeper,
+        ))
+    }
+}
+
+impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> KeptReceiver<T> {
+    /// Publishers on the service now. Real-time safe.
+    pub fn number_of_publishers(&self) -> usize {
+        self.ps.dynamic_config().number_of_publishers()
+    }
+
+    /// True while the keeper has not yet set up the publishers present now
+    /// (then nothing is received). Real-time safe.
+    #[inline]
+    pub fn connections_pending(&self) -> bool {
+        self.number_of_publishers() != self.reconciled.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Calls that received nothing because the keeper had connections to set up.
+    pub fn deferred(&self) -> u64 {
+        self.deferred
+    }
+
+    /// As [`Receiver::newest_gated`]; receives nothing while
+    /// [`KeptReceiver::connections_pending`].
+    ///
+    /// Real-time safe: no allocation (see the type's documentation for
+    /// the connection changes that still reach this thread).
+    pub fn newest_gated(
+        &mut self,
+        gate: &mut crate::trust::PeerGate,
+        now_ns: u64,
+        good: impl Fn(&T) -> bool,
+    ) -> Option<T> {
+        use crate::trust::Admit;
+        if self.connections_pending() {
+            self.deferred += 1;
+            return None;
+        }
+        let publishers = self.number_of_publishers();
+        let mut last = None;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            let v = *sample.payload();
+            let origin = sample.origin().value();
+            match gate.admit(origin, publishers, now_ns) {
+                Admit::Trusted | Admit::Rearmed => last = Some(v),
+                Admit::Foreign => {}
+                Admit::Candidate => {
+                    if good(&v) {
+                        gate.arm(origin);
+                    }
+                    last = Some(v);
+                }
+            }
+        }
+        last
+    }
+
+    /// As [`Receiver::wait`]. Real-time safe.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        wait_fd(self.fd, timeout) && self.drain_events()
+    }
+
+    /// As [`Receiver::drain_events`]. Real-time safe.
+    pub fn drain_events(&self) -> bool {
+        let mut got = false;
+        while let Ok(Some(_)) = self.listener.try_wait_one() {
+            got = true;
+        }
+        got
+    }
+}
+
+/// `ppoll` on one descriptor for `timeout`; true when it is readable.
+fn wait_fd(fd: i32, timeout: Duration) -> bool {
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs() as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: one valid pollfd, a valid timespec, no signal mask.
+    let r = unsafe { libc::ppoll(&mut pfd, 1, &ts, core::ptr::null()) };
+    r > 0
 }
 
 /// Publishing end: sends a copy of the sample, then notifies.
@@ -409,6 +648,8 @@ pub struct Receiver<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<Ipc, T, ()>,
     listener: Listener<Ipc>,
     fd: i32,
+    /// The service, for its publisher count (the gate's successor rule).
+    ps: std::sync::Arc<PubSubFactory<T>>,
 }
 
 impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> fmt::Debug for Receiver<T> {
@@ -428,6 +669,77 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
             last = Some(*sample.payload());
         }
         last
+    }
+
+    /// Publishers on the service now. Real-time safe.
+    pub fn number_of_publishers(&self) -> usize {
+        self.ps.dynamic_config().number_of_publishers()
+    }
+
+    /// The newest sample of the publisher `gate` trusts, received since the
+    /// last call (older ones are discarded: newest wins). Samples of any
+    /// other publisher are dropped and counted by the gate
+    /// ([`crate::trust`]). Before the gate is armed, the first sample for
+    /// which `good` holds arms it on its publisher; samples before that are
+    /// returned unarmed (the caller's checks hold on them).
+    ///
+    /// Real-time safe: no allocation (a publisher that connected since the
+    /// last call makes iceoryx2 set up the connection here, which does
+    /// allocate: `docs/abi.md`, "Connection set-up").
+    pub fn newest_gated(
+        &self,
+        gate: &mut crate::trust::PeerGate,
+        now_ns: u64,
+        good: impl Fn(&T) -> bool,
+    ) -> Option<T> {
+        let mut last = None;
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            let v = *sample.payload();
+            if self.admit(gate, sample.origin().value(), now_ns, &v, &good) {
+                last = Some(v);
+            }
+        }
+        last
+    }
+
+    /// The oldest sample of the trusted publisher not yet received (in
+    /// order), dropping and counting foreign ones on the way; as
+    /// [`Receiver::newest_gated`] otherwise.
+    pub fn next_gated(
+        &self,
+        gate: &mut crate::trust::PeerGate,
+        now_ns: u64,
+        good: impl Fn(&T) -> bool,
+    ) -> Option<T> {
+        while let Ok(Some(sample)) = self.subscriber.receive() {
+            let v = *sample.payload();
+            if self.admit(gate, sample.origin().value(), now_ns, &v, &good) {
+                return Some(v);
+            }
+        }
+        None
+    }
+
+    #[inline]
+    fn admit(
+        &self,
+        gate: &mut crate::trust::PeerGate,
+        origin: u128,
+        now_ns: u64,
+        v: &T,
+        good: &impl Fn(&T) -> bool,
+    ) -> bool {
+        use crate::trust::Admit;
+        match gate.admit(origin, self.number_of_publishers(), now_ns) {
+            Admit::Trusted | Admit::Rearmed => true,
+            Admit::Foreign => false,
+            Admit::Candidate => {
+                if good(v) {
+                    gate.arm(origin);
+                }
+                true
+            }
+        }
     }
 
     /// The oldest sample not yet received, if any (in order; for services

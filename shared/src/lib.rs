@@ -15,6 +15,7 @@ pub mod record;
 pub mod rt;
 pub mod scenario;
 pub mod trajlog;
+pub mod trust;
 
 pub use dynamics::{Model, ModelData};
 pub use params::RobotParams;

@@ -144,6 +144,8 @@ fn abi_structs() -> Vec<AbiStruct> {
             reference: u32,
             traj_pending: u32,
             _pad2: u32,
+            foreign_samples: u64,
+            seq_resets: u64,
         }),
         abi_struct!(Trajectory, "omm_Trajectory", "OMM_TRAJECTORY_TYPE_NAME", {
             seq: u64,
@@ -185,6 +187,7 @@ fn abi_constants() -> Vec<(&'static str, u64)> {
         HOLD_REARMING,
         HOLD_PLANT_FAULT,
         HOLD_SHUTDOWN,
+        HOLD_FOREIGN,
         CONTROLLER_AHC,
         CONTROLLER_CTC,
         REFERENCE_SCENARIO,

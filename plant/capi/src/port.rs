@@ -29,6 +29,7 @@ use omm_shared::abi::{
 };
 use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, Receiver, SendError, Sender};
 use omm_shared::latency::LatencyHistogram;
+use omm_shared::trust::PeerGate;
 use std::ffi::c_int;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -67,6 +68,8 @@ pub struct Port {
     check_expiry: bool,
     state_tx: Sender<PlantState>,
     cmd_rx: Receiver<Command>,
+    /// Accepts commands only from the controller it armed with (`omm_shared::trust`).
+    cmd_gate: PeerGate,
     seq: u64,
     last_sim_time_ns: u64,
     applied: u64,
@@ -143,6 +146,7 @@ impl Port {
             check_expiry: cfg.mode != OMM_BRIDGE_MODE_LOCKSTEP,
             state_tx,
             cmd_rx,
+            cmd_gate: PeerGate::new(3 * checked.bridge.period_ns),
             seq: 0,
             last_sim_time_ns: 0,
             applied: 0,
@@ -206,7 +210,12 @@ impl Port {
         let mut found = None;
         let mut now;
         loop {
-            if let Some(c) = self.cmd_rx.newest() {
+            let got =
+                self.cmd_rx
+                    .newest_gated(&mut self.cmd_gate, monotonic_ns(), Command::is_finite);
+            self.stats.foreign_commands = self.cmd_gate.foreign();
+            self.stats.command_publisher_changes = self.cmd_gate.rearms();
+            if let Some(c) = got {
                 now = monotonic_ns();
                 self.book(&c, now);
                 // Newest wins (a restarted controller starts again at seq 1).
@@ -327,6 +336,8 @@ impl Port {
             "states_answered": s.states_answered,
             "unmatched_commands": s.unmatched_commands,
             "discarded_commands": s.discarded_commands,
+            "foreign_commands": s.foreign_commands,
+            "command_publisher_changes": s.command_publisher_changes,
             "wait_timeouts": s.lockstep_timeouts,
             "states_published": s.states_published,
             "send_errors": s.send_errors,
