@@ -90,6 +90,15 @@ pub struct Args {
     /// exit: no real-time windows, no SCHED_FIFO, no stress-ng.
     #[arg(long)]
     sim_speed_only: bool,
+    /// Only the cost of a cycle (`cycle.md` in --out): per-stage tables,
+    /// round trips, wake-ups and memory in interleaved windows of
+    /// --window s (default 5), 2 rotations (`benchkit/cycle.rs`).
+    #[arg(long)]
+    cycle: bool,
+    /// With --cycle: also run the omm-plant and omm-controller in DIR (an
+    /// earlier build) in the same interleaved windows, as "before".
+    #[arg(long, value_name = "DIR", requires = "cycle")]
+    before: Option<PathBuf>,
 }
 
 /// Node counts of the scaling measurement (the first is the default, 7).
@@ -1154,6 +1163,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         benchkit::simspeed::report(&args.out, args.duration).map_err(CliError::msg)?;
         return Ok(ExitCode::SUCCESS);
     }
+    if args.cycle {
+        return cycle_only(&args, &set);
+    }
     std::fs::create_dir_all(args.out.join("windows"))
         .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
     // Before measuring for minutes: can the results be written where asked?
@@ -1225,8 +1237,12 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
     write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
     append_record_section(&plan.dir.join("RESULTS.md"), &record_cost)?;
+    let law = session.agg.get("step_ahc").map(|h| hist::percentiles(h).p50);
+    let cycle = benchkit::cycle::section(&plan.dir.join("windows"), law);
+    append_text(&plan.dir.join("RESULTS.md"), &cycle)?;
     if let Some(repo) = repo_results.as_deref() {
         append_record_section(repo, &record_cost)?;
+        append_text(repo, &cycle)?;
     }
     if failures.is_empty() {
         Ok(ExitCode::SUCCESS)
@@ -1238,6 +1254,40 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         );
         Ok(ExitCode::from(1))
     }
+}
+
+/// Appends `text` to `results`.
+fn append_text(results: &Path, text: &str) -> Result<(), CliError> {
+    let mut t = std::fs::read_to_string(results).map_err(|e| io_error(results, &e))?;
+    t.push_str(text);
+    std::fs::write(results, t).map_err(|e| io_error(results, &e))
+}
+
+/// `omm bench --cycle [--before DIR]` (`benchkit/cycle.rs`).
+fn cycle_only(args: &Args, set: &Settings) -> Result<ExitCode, CliError> {
+    let mut builds = vec![benchkit::cycle::Build::this().ok_or_else(|| {
+        CliError::msg("omm-plant/omm-controller not found next to omm".to_string())
+    })?];
+    if let Some(d) = &args.before {
+        builds.push(benchkit::cycle::Build::before(d).map_err(|e| CliError::arg("--before", e))?);
+    }
+    rt::install_stop_handler().map_err(CliError::msg)?;
+    let (_dma, _) = hold_cpu_dma_latency(args.no_cpu_dma_latency);
+    let plan = benchkit::cycle::Plan {
+        dir: args.out.clone(),
+        window: args.window.unwrap_or(5.0),
+        rotations: ((args.duration / args.window.unwrap_or(5.0)).round() as usize).max(1),
+        cpu: set.cpu,
+        other_cpu: (0..set.ncpu).find(|&c| c != set.cpu),
+        priority: args.priority,
+        robot: args.robot.clone(),
+        builds,
+        pingpong: procs::sibling("omm-pingpong"),
+        cyclictest: procs::on_path("cyclictest"),
+        stress: procs::on_path("stress-ng"),
+    };
+    benchkit::cycle::run(&plan).map_err(CliError::msg)?;
+    Ok(ExitCode::SUCCESS)
 }
 
 /// Appends the flight recorder's section to `RESULTS.md`.

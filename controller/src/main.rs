@@ -219,6 +219,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
 }
 
 fn main() -> ExitCode {
+    rt::one_malloc_arena();
     let cli = Cli::parse();
     match run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -263,6 +264,16 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     // the loop leaves each cycle (omm_controller::telemetry); it owns its
     // own node and publisher, so monitors that attach or leave make it,
     // not the loop, allocate.
+    // Every thread spawned from here on (telemetry; through the loop
+    // thread, the recorder's and the interval log's writers) keeps off the
+    // loop's CPU; the loop thread pins itself to it.
+    let helpers = rt::place_helpers(match cfg.cpu() {
+        Some(c) => rt::HelperCpus::AllBut(c),
+        None => rt::HelperCpus::Anywhere,
+    });
+    if let Some(w) = helpers.warning() {
+        eprintln!("omm-controller: {w}");
+    }
     let slot = Arc::new(StatusSlot::new());
     let (telemetry, telemetry_ready) = spawn_telemetry(&slot, &cfg)?;
     if let Err(e) = telemetry_ready {
@@ -277,7 +288,7 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     let handle = std::thread::Builder::new()
         .name(LOOP_THREAD.into())
         .stack_size(stack)
-        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot))
+        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot, helpers))
         .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
     let r = handle.join();
     slot.close();
@@ -453,6 +464,7 @@ fn loop_thread(
     dir: PathBuf,
     counting: bool,
     status: Arc<StatusSlot>,
+    helpers: rt::Step,
 ) -> Result<(), Fail> {
     let mut services = open_services(&cfg.robot, status)?;
     let ports = services.ports.take().expect("opened with ports");
@@ -502,6 +514,7 @@ fn loop_thread(
     };
     let report = ctl.report();
     let mem = rt::mem_usage();
+    let memory = omm_shared::memory::breakdown();
     let mut files = vec![hlog_path.display().to_string()];
     let record = writer.map(|(w, mcap)| {
         let r = w.finish();
@@ -535,9 +548,11 @@ fn loop_thread(
         "rss_kb": mem.rss_kb,
         "hwm_kb": mem.hwm_kb,
         "locked_kb": mem.locked_kb,
+        "memory": memory,
         "speed_x_realtime": speed_x_realtime(&report),
         "interval_log": hlog_stats,
         "rt": rt_report,
+        "helper_cpus": helpers,
         "dead_nodes_cleaned": services.cleaned,
         "record": record.as_ref().map(|r| serde_json::json!({
             "file": r.file,
@@ -571,6 +586,11 @@ fn write_traces(
         h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
         files.push(p.display().to_string());
     }
+    files.extend(
+        ctl.stages()
+            .write_hgrm(dir, "stage_")
+            .map_err(|e| Fail::Run(e.to_string()))?,
+    );
     if with_csv {
         let traj = dir.join("trajectory.csv");
         omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;

@@ -48,6 +48,7 @@ use omm_shared::record::{self as rec, ControllerCycle};
 use omm_shared::rt::Pacer;
 use omm_shared::scenario::ControllerKind;
 use omm_shared::scenario::Desired;
+use omm_shared::stages::{StageSummary, StageTimer};
 use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
 use serde::Serialize;
 use std::time::Duration;
@@ -57,7 +58,8 @@ pub trait Ports {
     /// The newest state received since the last call (older ones dropped).
     /// Real-time safe.
     fn newest_state(&mut self) -> Option<PlantState>;
-    /// Waits up to `timeout_ns` for a state event; true if one arrived.
+    /// Waits up to `timeout_ns` for a state event; true if one arrived
+    /// (its events are then consumed).
     /// Real-time safe.
     fn wait_state(&mut self, timeout_ns: u64) -> bool;
     /// Consumes pending state events without waiting (realtime mode, which
@@ -201,6 +203,37 @@ pub mod metric {
     pub const STATE_AGE: usize = 3;
     /// Tags, in index order.
     pub const TAGS: [&str; 4] = ["wake", "period", "compute", "state_age"];
+}
+
+/// The stages of a cycle ([`StageTimer`], `"stages"` in `summary.json`).
+pub mod stage {
+    /// Taking the newest state from the subscriber.
+    pub const RECEIVE: usize = 0;
+    /// [`crate::safety::Safety::tick`]: staleness, limits, re-arming.
+    pub const CHECKS: usize = 1;
+    /// Trajectory messages taken and the desired state sampled.
+    pub const TRAJECTORY: usize = 2;
+    /// The law's step (`ArmLaw::update_with`).
+    pub const LAW: usize = 3;
+    /// The command stamped and sent (send + notify).
+    pub const PUBLISH: usize = 4;
+    /// Histograms, tracking statistics and the flight recorder's copy.
+    pub const RECORD: usize = 5;
+    /// Realtime: the state events consumed after the command went out.
+    pub const EVENTS: usize = 6;
+    /// Status snapshot, interval-log tick, allocation counter.
+    pub const STATUS: usize = 7;
+    /// Names, in index order.
+    pub const NAMES: [&str; 8] = [
+        "receive",
+        "checks",
+        "trajectory",
+        "law",
+        "publish",
+        "record",
+        "events",
+        "status",
+    ];
 }
 
 /// The four latency histograms.
@@ -404,6 +437,9 @@ pub struct RunReport {
     pub log_rows_overwritten: u64,
     /// The reference followed and the trajectory messages handled.
     pub reference: ReferenceSummary,
+    /// Per-stage timing of the cycles [ns]: the stages' means add up to
+    /// the mean cycle work.
+    pub stages: StageSummary,
 }
 
 /// The reference of a run, for `summary.json`.
@@ -458,6 +494,10 @@ pub struct Controller<P: Ports, C: Clock> {
     rec: Option<CycleRecorder>,
     wake_latency_last: u64,
     wake_last_ns: u64,
+    /// Per-stage timing of the cycle.
+    stages: StageTimer<8>,
+    /// Where the open cycle's work began (its receive).
+    cycle_begin_ns: u64,
 }
 
 impl<P: Ports, C: Clock> std::fmt::Debug for Controller<P, C> {
@@ -534,6 +574,8 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             rec: None,
             wake_latency_last: 0,
             wake_last_ns: 0,
+            stages: StageTimer::new(stage::NAMES),
+            cycle_begin_ns: 0,
             cfg,
         }
     }
@@ -631,7 +673,28 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             self.poll_trajectories(Some(s));
         }
         let des = self.desired(s);
+        self.lap(stage::TRAJECTORY);
         self.law.update_with(s, s.sim_time_ns as f64 * 1e-9, &des)
+    }
+
+    /// Ends stage `i` now; returns the instant. Real-time safe.
+    #[inline]
+    fn lap(&mut self, i: usize) -> u64 {
+        let t = self.clock.now_ns();
+        self.stages.lap(i, t);
+        t
+    }
+
+    /// Starts a cycle's work at `t_ns` (before its receive). Real-time safe.
+    #[inline]
+    fn begin_cycle(&mut self, t_ns: u64) {
+        self.stages.begin(t_ns);
+        self.cycle_begin_ns = t_ns;
+    }
+
+    /// The per-stage timing.
+    pub fn stages(&self) -> &StageTimer<8> {
+        &self.stages
     }
 
     /// The ports (tests inspect fakes through it).
@@ -744,7 +807,9 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     pub fn cycle(&mut self, t_read_ns: u64, received: Option<PlantState>) -> Command {
         let v = self.safety.tick(t_read_ns, received.as_ref());
         let last = self.safety.last_state().copied();
+        self.lap(stage::CHECKS);
         self.poll_trajectories(last.as_ref());
+        let mut law_ran = false;
         let mut reason = v.hold_reason;
         let mut cmd = self.hold_command();
         let mut ran = false;
@@ -757,6 +822,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 }
                 let t = s.sim_time_ns as f64 * 1e-9;
                 let c = self.law_step(&s);
+                law_ran = true;
                 if c.is_finite() {
                     cmd = c;
                     ran = true;
@@ -787,8 +853,16 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         }
         self.last_reason = reason;
         let now = self.clock.now_ns();
+        let begin = if self.stages.is_open() {
+            self.stages
+                .lap(if law_ran { stage::LAW } else { stage::TRAJECTORY }, now);
+            self.cycle_begin_ns
+        } else {
+            t_read_ns
+        };
         let cmd = self.publish(cmd, now);
-        let compute = now.saturating_sub(t_read_ns);
+        self.lap(stage::PUBLISH);
+        let compute = now.saturating_sub(begin);
         self.compute_last = compute;
         self.compute_max = self.compute_max.max(compute);
         self.record(metric::COMPUTE, compute);
@@ -822,6 +896,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 ran,
             );
         }
+        self.lap(stage::RECORD);
         cmd
     }
 
@@ -882,8 +957,10 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         }
     }
 
+    /// Counters, interval-log tick and status snapshot; ends the cycle's
+    /// stage timing. Returns the instant the cycle's work ended.
     #[inline]
-    fn after_cycle(&mut self, now_ns: u64) {
+    fn after_cycle(&mut self, now_ns: u64) -> u64 {
         self.stats.cycles += 1;
         self.alloc.cycle_done();
         self.stats.armed_cycles = self.alloc.armed_cycles();
@@ -893,6 +970,9 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         if self.stats.cycles % u64::from(self.cfg.status_every) == 0 {
             self.publish_status(now_ns, self.last_reason);
         }
+        let t = self.lap(stage::STATUS);
+        self.stages.end();
+        t
     }
 
     fn fill_status(&mut self, now_ns: u64, reason: u32) {
@@ -987,17 +1067,22 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             self.wake_max = self.wake_max.max(lat);
             self.wake_latency_last = lat;
             self.wake_last_ns = wake;
+            // The state first, the command out, then the bookkeeping.
+            self.begin_cycle(wake);
+            let s = self.ports.newest_state();
+            let t_read = self.lap(stage::RECEIVE);
+            self.cycle(t_read, s);
+            // Nothing waits on the state events here: consume them (after
+            // the command went out), or the plant's notify queue fills.
+            self.ports.drain_state_events();
+            self.lap(stage::EVENTS);
             self.record(metric::WAKE, lat);
             if let Some(p) = self.prev_wake_ns {
                 self.record(metric::PERIOD, wake.saturating_sub(p));
             }
             self.prev_wake_ns = Some(wake);
-            self.ports.drain_state_events();
-            let t_read = self.clock.now_ns();
-            let s = self.ports.newest_state();
-            self.cycle(t_read, s);
-            self.after_cycle(wake);
-            pacer.advance(self.clock.now_ns());
+            let done = self.after_cycle(wake);
+            pacer.advance(done);
             self.stats.overruns = pacer.overruns();
         }
     }
@@ -1043,24 +1128,33 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 return self.end(StopReason::Duration);
             }
             let deadline = last_cycle.saturating_add(wait);
+            // The sample first, then its events. A sample that lands after
+            // the read leaves its event pending, so the wait wakes at once;
+            // one that lands between the read and the drain is taken first
+            // thing next cycle (the read comes before any wait). After a
+            // wait that consumed the events, no second drain.
+            let mut drained = false;
             let received = loop {
-                // Events first, then the sample: a sample that lands after
-                // the drain leaves its event pending, so the wait wakes.
-                self.ports.drain_state_events();
+                let t0 = self.clock.now_ns();
                 if let Some(s) = self.ports.newest_state() {
+                    self.begin_cycle(t0);
+                    if !drained {
+                        self.ports.drain_state_events();
+                    }
                     break Some(s);
                 }
-                let now = self.clock.now_ns();
-                if now >= deadline || stop() {
+                if t0 >= deadline || stop() {
+                    self.begin_cycle(t0);
                     break None;
                 }
-                self.ports
-                    .wait_state((deadline - now).min(LOCKSTEP_WAIT_SLICE_NS));
+                drained = self
+                    .ports
+                    .wait_state((deadline - t0).min(LOCKSTEP_WAIT_SLICE_NS));
             };
             if received.is_none() && stop() {
                 return self.end(StopReason::Signal);
             }
-            let t_read = self.clock.now_ns();
+            let t_read = self.lap(stage::RECEIVE);
             if received.is_some() {
                 if let Some(p) = self.prev_wake_ns {
                     self.record(metric::PERIOD, t_read.saturating_sub(p));
@@ -1155,6 +1249,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 first_splice_s: self.follower.first_splice_ns().map(|t| t as f64 * 1e-9),
                 counters: *self.follower.counters(),
             },
+            stages: self.stages.summary(),
         }
     }
 }

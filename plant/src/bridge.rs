@@ -133,6 +133,7 @@ use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Send
 use omm_shared::latency::LatencyHistogram;
 use omm_shared::record::ring::RingWriter;
 use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
+use omm_shared::stages::StageTimer;
 use omm_shared::rt;
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
 use std::fmt;
@@ -566,6 +567,25 @@ pub struct BridgeReport {
     pub sim_time_s: f64,
     /// Wall time of the loop [s].
     pub wall_s: f64,
+    /// Per-stage timing of the periods' work (waits excluded), [`stage`].
+    pub stages: StageTimer<5>,
+}
+
+/// The stages of a bridge period ([`StageTimer`], `"stages"` in the
+/// plant's `summary.json`); the waits for a command are not work.
+pub mod stage {
+    /// Commands taken from the subscriber (and their events consumed).
+    pub const RECEIVE: usize = 0;
+    /// The command judged and written to the backend.
+    pub const APPLY: usize = 1;
+    /// The backend's period (the simulator's step).
+    pub const STEP: usize = 2;
+    /// The backend read and the state stamped and sent.
+    pub const PUBLISH: usize = 3;
+    /// The flight recorder's copy.
+    pub const RECORD: usize = 4;
+    /// Names, in index order.
+    pub const NAMES: [&str; 5] = ["receive", "apply", "step", "publish", "record"];
 }
 
 /// Ring size: 4096 states (4 s at 1 kHz) of round-trip bookkeeping.
@@ -647,6 +667,9 @@ pub struct Bridge<B: Backend> {
     rec_cmd: Command,
     rec_flags: u32,
     rec_reason: u32,
+    stages: StageTimer<5>,
+    /// Lockstep: when the read that returned the command began.
+    recv_t0: u64,
     // Declared last: dropped after the ports.
     _state_ch: Channel<PlantState>,
     _cmd_ch: Channel<Command>,
@@ -716,6 +739,8 @@ impl<B: Backend> Bridge<B> {
             rec_cmd: Command::zeroed(),
             rec_flags: 0,
             rec_reason: 0,
+            stages: StageTimer::new(stage::NAMES),
+            recv_t0: 0,
             _state_ch: state_ch,
             _cmd_ch: cmd_ch,
             _node: node,
@@ -766,7 +791,16 @@ impl<B: Backend> Bridge<B> {
             counting_active: self.counting_active,
             sim_time_s: self.state.sim_time_ns as f64 * 1e-9,
             wall_s: wall_ns as f64 * 1e-9,
+            stages: self.stages,
         }
+    }
+
+    /// Ends stage `i` now. Real-time safe.
+    #[inline]
+    fn lap(&mut self, i: usize) -> u64 {
+        let t = monotonic_ns();
+        self.stages.lap(i, t);
+        t
     }
 
     /// Reads the backend and publishes the state with the next seq.
@@ -782,6 +816,7 @@ impl<B: Backend> Bridge<B> {
             self.stats.send_errors += 1;
         }
         self.stats.states_published += 1;
+        self.lap(stage::PUBLISH);
         if let Some(r) = self.rec.as_mut() {
             r.push(&PlantCycle {
                 seq: 0,
@@ -792,6 +827,7 @@ impl<B: Backend> Bridge<B> {
                 state: self.state,
                 command: self.rec_cmd,
             });
+            self.lap(stage::RECORD);
         }
     }
 
@@ -858,7 +894,9 @@ impl<B: Backend> Bridge<B> {
             }
         }
         self.backend.write(act);
+        self.lap(stage::APPLY);
         self.backend.advance(self.cfg.period_ns);
+        self.lap(stage::STEP);
         match cmd.filter(|_| !safe) {
             Some(c) => {
                 self.rec_cmd = *c;
@@ -877,6 +915,7 @@ impl<B: Backend> Bridge<B> {
         self.publish(applied, safe);
         self.stats.cycles += 1;
         self.alloc.cycle_done();
+        self.stages.end();
     }
 
     /// Takes every command received so far (newest wins) into `last_cmd`;
@@ -906,11 +945,13 @@ impl<B: Backend> Bridge<B> {
             if now >= end {
                 break;
             }
+            self.stages.begin(now);
             // This mode reads the newest command each tick instead of
             // waiting on its event: consume the events, or the socket's
             // queue fills and every notify of the controller fails.
             self.cmd_rx.drain_events();
             self.take_commands(0, now);
+            self.lap(stage::RECEIVE);
             let cmd = self.last_cmd;
             let verdict = judge(cmd.as_ref(), now, true);
             let (act, applied, safe) = self.decide(cmd.as_ref(), verdict);
@@ -934,10 +975,13 @@ impl<B: Backend> Bridge<B> {
         while !stop() {
             pacer.sleep();
             let tick = pacer.deadline();
-            if monotonic_ns() >= end {
+            let t0 = monotonic_ns();
+            if t0 >= end {
                 break;
             }
+            self.stages.begin(t0);
             self.cmd_rx.drain_events();
+            self.lap(stage::RECEIVE);
             self.publish(applied, safe);
             let k = self.state.seq;
             let answered = self.wait_answer(k, tick.saturating_add(self.cfg.deadline_ns));
@@ -956,6 +1000,7 @@ impl<B: Backend> Bridge<B> {
             (applied, safe) = (a, sf);
             self.stats.cycles += 1;
             self.alloc.cycle_done();
+            self.stages.end();
             pacer.advance(monotonic_ns());
             self.stats.overruns = pacer.overruns();
         }
@@ -966,7 +1011,11 @@ impl<B: Backend> Bridge<B> {
     fn wait_answer(&mut self, k: u64, until_ns: u64) -> bool {
         loop {
             let now = monotonic_ns();
-            if self.take_commands(k, now) {
+            // The wait before this read is not work.
+            self.stages.skip(now);
+            let answered = self.take_commands(k, now);
+            self.lap(stage::RECEIVE);
+            if answered {
                 return true;
             }
             if now >= until_ns {
@@ -1023,8 +1072,10 @@ impl<B: Backend> Bridge<B> {
             if stop() {
                 return Err(());
             }
+            let t0 = monotonic_ns();
             if let Some(cmd) = self.cmd_rx.newest() {
                 let now = monotonic_ns();
+                self.recv_t0 = t0;
                 self.on_command(&cmd, now);
                 self.peer_running = cmd.mode == MODE_RUN;
                 if cmd.state_seq == k {
@@ -1059,7 +1110,16 @@ impl<B: Backend> Bridge<B> {
         self.publish(0, true);
         loop {
             let k = self.state.seq;
-            let (act, cmd, applied, safe) = match self.wait_command(k, stop) {
+            let got = self.wait_command(k, stop);
+            // The period's work starts with the read that returned the
+            // command (or at the timeout).
+            let t0 = match got {
+                Ok(Some(_)) => self.recv_t0,
+                _ => monotonic_ns(),
+            };
+            self.stages.begin(t0);
+            self.lap(stage::RECEIVE);
+            let (act, cmd, applied, safe) = match got {
                 Err(()) => return,
                 Ok(Some(cmd)) => {
                     let verdict = judge(Some(&cmd), 0, false);
@@ -1076,6 +1136,7 @@ impl<B: Backend> Bridge<B> {
             if self.state.sim_time_ns >= end_sim {
                 // The last state is answered; nothing to step into.
                 self.stats.cycles += 1;
+                self.stages.end();
                 return;
             }
             self.step(&act, cmd.as_ref(), applied, safe);
@@ -1122,6 +1183,7 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
         },
         "sim_time_s": r.sim_time_s,
         "wall_s": r.wall_s,
+        "stages": r.stages.summary(),
     });
     let path = dir.join("summary.json");
     std::fs::write(
@@ -1139,6 +1201,11 @@ pub fn write_outputs(dir: &Path, r: &BridgeReport) -> Result<Vec<String>, String
             .map_err(|e| format!("{}: {e}", hgrm.display()))?;
         files.push(hgrm.display().to_string());
     }
+    files.extend(
+        r.stages
+            .write_hgrm(&dir, "stage_")
+            .map_err(|e| format!("{}: {e}", dir.display()))?,
+    );
     Ok(files)
 }
 

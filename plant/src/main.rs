@@ -61,6 +61,10 @@ struct Args {
     /// Pin the loop to this CPU (default: no pinning).
     #[arg(long)]
     cpu: Option<usize>,
+    /// CPU of the helper threads (the flight recorder's writer; default:
+    /// every CPU but `--cpu`'s, so none sits on the loop's core).
+    #[arg(long)]
+    helper_cpu: Option<usize>,
     /// SCHED_FIFO priority 1..=99, 0 = SCHED_OTHER (best effort: a refusal is a warning).
     #[arg(long, default_value_t = 70)]
     priority: i32,
@@ -79,6 +83,7 @@ fn usage(message: String) -> ExitCode {
 }
 
 fn main() -> ExitCode {
+    rt::one_malloc_arena();
     let args: Args = match omm_plant::cli::parse_args(usage) {
         Ok(a) => a,
         Err(code) => return code,
@@ -152,6 +157,15 @@ fn main() -> ExitCode {
             return ExitCode::from(1);
         }
     };
+    // The recorder's writer (spawned next) keeps off the loop's CPU.
+    let helpers = rt::place_helpers(match (args.helper_cpu, args.cpu) {
+        (Some(h), _) => rt::HelperCpus::On(h),
+        (None, Some(c)) => rt::HelperCpus::AllBut(c),
+        (None, None) => rt::HelperCpus::Anywhere,
+    });
+    if let Some(w) = helpers.warning() {
+        eprintln!("omm-plant: {w}");
+    }
     // The flight recorder: DIR/plant/record.ring → DIR/plant/record.mcap.
     let info = run_info(&args, &cfg, &scenario);
     let writer = match recorder::attach(&mut bridge, &args.out.join("plant"), &info) {

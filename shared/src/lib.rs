@@ -10,10 +10,12 @@ pub mod ipc;
 pub mod kinematics;
 pub mod latency;
 pub mod linalg;
+pub mod memory;
 pub mod params;
 pub mod record;
 pub mod rt;
 pub mod scenario;
+pub mod stages;
 pub mod trajlog;
 
 pub use dynamics::{Model, ModelData};

@@ -112,6 +112,91 @@ pub fn lock_memory() -> Step {
     )
 }
 
+/// Process-wide allocator set-up, first thing in `main` (before any
+/// thread exists): one malloc arena for all threads (`M_ARENA_MAX = 1`).
+///
+/// glibc otherwise gives each thread that allocates its own arena, which
+/// reserves 64 MiB of address space; under `mlockall` each reserve counts
+/// toward `VmLck` (five of them made 326 MB of the controller's 425 MB
+/// locked). The loop allocates nothing, so it never waits on the shared
+/// arena's lock. Real-time safe: no (it is set-up).
+pub fn one_malloc_arena() {
+    // SAFETY: mallopt only changes glibc allocator parameters.
+    unsafe {
+        libc::mallopt(libc::M_ARENA_MAX, 1);
+    }
+}
+
+/// The CPUs the calling thread may run on.
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
+    // fills at most size_of::<cpu_set_t>() bytes of it.
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    let r =
+        unsafe { libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) };
+    if r != 0 {
+        return Vec::new();
+    }
+    (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `c` is below CPU_SETSIZE, the set's capacity.
+        .filter(|&c| unsafe { libc::CPU_ISSET(c, &set) })
+        .collect()
+}
+
+/// Where a process's helper threads (telemetry, recorder and interval-log
+/// writers) run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum HelperCpus {
+    /// Every CPU the process may use but this one (the loop's), so that no
+    /// helper's system call or cache traffic sits on the loop's core when
+    /// its timer fires. With only that CPU allowed, they stay there.
+    AllBut(usize),
+    /// This CPU only.
+    On(usize),
+    /// Wherever the scheduler puts them.
+    Anywhere,
+}
+
+/// Sets the calling thread's CPUs for `helpers`; the threads it spawns from
+/// now on inherit them (call it on the main thread before spawning any
+/// helper; a loop thread then pins itself with [`pin_to_cpu`]). Best
+/// effort, like the other steps.
+pub fn place_helpers(helpers: HelperCpus) -> Step {
+    const NAME: &str = "helper_cpus";
+    let allowed = allowed_cpus();
+    let cpus: Vec<usize> = match helpers {
+        HelperCpus::Anywhere => return Step::not_requested(NAME, "anywhere"),
+        HelperCpus::AllBut(c) => allowed.iter().copied().filter(|&x| x != c).collect(),
+        HelperCpus::On(c) => vec![c],
+    };
+    if cpus.is_empty() {
+        return Step::refused(
+            NAME,
+            "no CPU left for the helper threads beside the loop's; they share it",
+        );
+    }
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET stays below
+    // CPU_SETSIZE (checked).
+    let mut set: libc::cpu_set_t = unsafe { core::mem::zeroed() };
+    for &c in &cpus {
+        if c >= libc::CPU_SETSIZE as usize {
+            return Step::refused(NAME, format!("cpu {c} is out of range"));
+        }
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: valid set of the size passed.
+    let r = unsafe { libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set) };
+    let list: Vec<String> = cpus.iter().map(|c| c.to_string()).collect();
+    if r == 0 {
+        Step::granted(NAME, format!("helper threads on cpu {}", list.join(",")))
+    } else {
+        Step::refused(
+            NAME,
+            format!("cpu {}: {}", list.join(","), errno_text(last_errno())),
+        )
+    }
+}
+
 /// Puts the calling thread under `SCHED_FIFO` at `priority` (1..=99 on Linux).
 ///
 /// Needs root, `CAP_SYS_NICE` or an `RLIMIT_RTPRIO` of at least `priority`.

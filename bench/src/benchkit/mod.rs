@@ -4,6 +4,7 @@
 //! `omm_bench::plot`).
 
 pub mod compute;
+pub mod cycle;
 pub mod hist;
 pub mod machine;
 pub mod recordcost;

@@ -92,6 +92,12 @@ impl RecordWriter {
         let f = File::create(path).map_err(|e| mcap_err(path, e))?;
         let mut w = WriteOptions::new()
             .compression(Some(Compression::Zstd))
+            // Compress on the writer thread itself: mcap's default (a zstd
+            // worker per physical CPU) spawned threads with 8 MiB stacks and
+            // ~49 MB of job buffers, resident and locked under mlockall,
+            // that the scheduler could put on the loop's core. One thread
+            // compresses 1 kHz of records (≈ 0.7 MB/s) with room to spare.
+            .compression_threads(0)
             .chunk_size(Some(CHUNK_BYTES))
             .profile("ros2")
             .library(concat!("omm ", env!("CARGO_PKG_VERSION")))
