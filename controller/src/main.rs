@@ -227,6 +227,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
 }
 
 fn main() -> ExitCode {
+    rt::one_malloc_arena();
     let cli = Cli::parse();
     match run(&cli) {
         Ok(()) => ExitCode::SUCCESS,
@@ -271,6 +272,16 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     // the loop leaves each cycle (omm_controller::telemetry); it owns its
     // own node and publisher, so monitors that attach or leave make it,
     // not the loop, allocate.
+    // Every thread spawned from here on (telemetry; through the loop
+    // thread, the recorder's and the interval log's writers) keeps off the
+    // loop's CPU; the loop thread pins itself to it.
+    let helpers = rt::place_helpers(match cfg.cpu() {
+        Some(c) => rt::HelperCpus::AllBut(c),
+        None => rt::HelperCpus::Anywhere,
+    });
+    if let Some(w) = helpers.warning() {
+        eprintln!("omm-controller: {w}");
+    }
     let slot = Arc::new(StatusSlot::new());
     let (telemetry, telemetry_ready) = spawn_telemetry(&slot, &cfg)?;
     if let Err(e) = telemetry_ready {
@@ -298,7 +309,9 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     let handle = std::thread::Builder::new()
         .name(LOOP_THREAD.into())
         .stack_size(stack)
-        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot, loop_inbox))
+        .spawn(move || {
+            loop_thread(cfg, scenario, law, dir, counting, loop_slot, loop_inbox, helpers)
+        })
         .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
     let r = handle.join();
     slot.close();
@@ -517,6 +530,7 @@ fn loop_thread(
     counting: bool,
     status: Arc<StatusSlot>,
     inbox: Arc<Inbox>,
+    helpers: rt::Step,
 ) -> Result<(), Fail> {
     let mut services = open_services(&cfg, status, Arc::clone(&inbox))?;
     let ports = services.ports.take().expect("opened with ports");
@@ -580,6 +594,7 @@ fn loop_thread(
     };
     let report = ctl.report();
     let mem = rt::mem_usage();
+    let memory = omm_shared::memory::breakdown();
     let mut files = vec![hlog_path.display().to_string()];
     let record = writer.map(|(w, mcap)| {
         let r = w.finish();
@@ -613,9 +628,11 @@ fn loop_thread(
         "rss_kb": mem.rss_kb,
         "hwm_kb": mem.hwm_kb,
         "locked_kb": mem.locked_kb,
+        "memory": memory,
         "speed_x_realtime": speed_x_realtime(&report),
         "interval_log": hlog_stats,
         "rt": rt_report,
+        "helper_cpus": helpers,
         "dead_nodes_cleaned": services.cleaned,
         "state_connections": {
             "keeper_updates": keeper_updates,
@@ -658,6 +675,11 @@ fn write_traces(
         h.write_hgrm(&p).map_err(|e| Fail::Run(e.to_string()))?;
         files.push(p.display().to_string());
     }
+    files.extend(
+        ctl.stages()
+            .write_hgrm(dir, "stage_")
+            .map_err(|e| Fail::Run(e.to_string()))?,
+    );
     if with_csv {
         let traj = dir.join("trajectory.csv");
         omm_shared::trajlog::write_csv(&traj, &ctl.trajectory().to_vec()).map_err(Fail::Run)?;
