@@ -5,7 +5,8 @@
 # and the tests' own packages (tests/requirements.txt: the MCAP readers of
 # the flight-record test).
 #
-# Usage: .ci/python-venv.sh [VENV_DIR]       (default: target/python-venv)
+# Usage: .ci/python-venv.sh [VENV_DIR]       (default: ./.venv at the repository root;
+#        the tests pass target/python-venv)
 # Env:   PYTHON=python3.x to choose the interpreter (>= 3.8; the wheel is
 #        abi3 manylinux_2_34, i.e. glibc >= 2.34 on x86_64/aarch64).
 # Prints the venv's python on the last line of stdout. Idempotent: a venv
@@ -14,7 +15,7 @@
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
-venv="${1:-target/python-venv}"
+venv="${1:-.venv}"
 py="${PYTHON:-python3}"
 req="examples/python-bridge/requirements.txt"
 treq="tests/requirements.txt"

@@ -6,20 +6,36 @@ use std::fmt;
 use std::path::Path;
 use std::process::ExitCode;
 
+/// Exit status of a usage or configuration error (a bad argument, a bad
+/// file), in every omm binary (README "Exit codes").
+pub const EXIT_USAGE: u8 = 2;
+/// Exit status of a runtime failure (IPC, a peer, I/O, a failed check).
+pub const EXIT_FAILURE: u8 = 1;
+
 /// A user-facing error: one line, naming the argument (or file and field)
-/// at fault. `main` returns it; its `Debug` is its one-line message, so the
-/// standard runtime prints `Error: <message>` and exits with status 1.
-pub struct CliError(String);
+/// at fault, and its exit status ([`EXIT_USAGE`] for [`CliError::arg`],
+/// [`EXIT_FAILURE`] for [`CliError::msg`]). `main` prints `omm: <message>`.
+pub struct CliError(String, u8);
 
 impl CliError {
-    /// An error about the argument `arg` (e.g. `--q`).
+    /// A usage or configuration error about the argument `arg` (e.g. `--q`): exit 2.
     pub fn arg(arg: &str, message: impl fmt::Display) -> Self {
-        Self(one_line(&format!("{arg}: {message}")))
+        Self(one_line(&format!("{arg}: {message}")), EXIT_USAGE)
     }
 
-    /// Any other error.
+    /// A usage or configuration error not tied to one argument: exit 2.
+    pub fn usage(message: impl fmt::Display) -> Self {
+        Self(one_line(&message.to_string()), EXIT_USAGE)
+    }
+
+    /// A runtime failure: exit 1.
     pub fn msg(message: impl fmt::Display) -> Self {
-        Self(one_line(&message.to_string()))
+        Self(one_line(&message.to_string()), EXIT_FAILURE)
+    }
+
+    /// The exit status.
+    pub fn code(&self) -> u8 {
+        self.1
     }
 }
 
@@ -29,7 +45,7 @@ impl fmt::Display for CliError {
     }
 }
 
-/// Deliberately the message itself: this is what `main`'s `Err` prints.
+/// Deliberately the message itself.
 impl fmt::Debug for CliError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         f.write_str(&self.0)
@@ -70,7 +86,7 @@ pub fn clap_exit(e: clap::Error) -> Result<ExitCode, CliError> {
                 .take_while(|l| !l.starts_with("Usage:"))
                 .collect();
             let msg = one_line(&kept.join("\n"));
-            Err(CliError::msg(msg.strip_prefix("error: ").unwrap_or(&msg)))
+            Err(CliError::usage(msg.strip_prefix("error: ").unwrap_or(&msg)))
         }
     }
 }

@@ -54,9 +54,13 @@ pub struct Args {
     /// Length of one window [s] (default: 10, at most half of --duration).
     #[arg(long)]
     window: Option<f64>,
-    /// Output directory (created).
-    #[arg(long, default_value = "out/bench")]
-    out: PathBuf,
+    /// Output directory: refused when it holds files unless --force
+    /// [default: a fresh out/bench/<UTC timestamp>/, linked as out/bench/latest].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a --out directory that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// SCHED_FIFO priority of the controller, cyclictest and the pong side
     /// (the plant side runs at P − 10).
     #[arg(long, default_value_t = 80)]
@@ -793,7 +797,8 @@ impl Plan {
             stress = None;
         }
         let plan = Plan {
-            dir: args.out.clone(),
+            // Resolved by `run` (omm_shared::outdir) before any plan is made.
+            dir: args.out.clone().unwrap_or_default(),
             window: set.window,
             rotations: set.rotations,
             steps_per_window: set.steps.div_ceil(set.rotations),
@@ -1148,14 +1153,17 @@ fn announce(plan: &Plan, per_rotation: usize) {
 /// the report.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let set = Settings::from_args(&args)?;
+    // The run folder (omm_shared::outdir): fresh, or an empty/--force --out.
+    let out = omm_shared::outdir::run_dir("bench", args.out.as_deref(), args.force)
+        .map_err(|e| CliError::arg("--out", e.to_string()))?;
+    let mut args = args;
+    args.out = Some(out.clone());
     if args.sim_speed_only {
-        std::fs::create_dir_all(&args.out)
-            .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
-        benchkit::simspeed::report(&args.out, args.duration).map_err(CliError::msg)?;
+        benchkit::simspeed::report(&out, args.duration).map_err(CliError::msg)?;
         return Ok(ExitCode::SUCCESS);
     }
-    std::fs::create_dir_all(args.out.join("windows"))
-        .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+    std::fs::create_dir_all(out.join("windows"))
+        .map_err(|e| CliError::arg("--out", format!("{}: {e}", out.display())))?;
     // Before measuring for minutes: can the results be written where asked?
     let repo_results = if args.update_results {
         Some(find_repo_results().ok_or_else(|| {

@@ -277,11 +277,27 @@ impl Feed {
     }
 }
 
-/// One status sample as JSON: the `ControllerStatus` fields plus `robot`.
+/// The verdict of a status sample ([`omm_shared::health::verdict`], the
+/// rule `omm run` prints): the controller's counters; `period_ns` (0 =
+/// unknown) makes a compute time over the period a finding.
+fn status_verdict(s: &ControllerStatus, period_ns: u64) -> omm_shared::health::Verdict {
+    omm_shared::health::verdict(&omm_shared::health::Counters {
+        faults: s.faults,
+        overruns: s.overruns,
+        seq_gaps: s.seq_gaps,
+        compute_max_ns: s.compute_ns_max,
+        period_ns,
+        ..Default::default()
+    })
+}
+
+/// One status sample as JSON: the `ControllerStatus` fields plus `robot`
+/// and `verdict` (period unknown: compute is not judged).
 fn to_json(robot: &str, s: &ControllerStatus) -> String {
     let mut v = serde_json::to_value(s).unwrap_or_default();
     if let Some(o) = v.as_object_mut() {
         o.insert("robot".into(), robot.into());
+        o.insert("verdict".into(), status_verdict(s, 0).to_string().into());
     }
     v.to_string()
 }
@@ -513,7 +529,7 @@ mod tui {
     fn draw(f: &mut Frame, app: &App) {
         let area = f.area();
         let [head, body, foot] = Layout::vertical([
-            Constraint::Length(4),
+            Constraint::Length(5),
             Constraint::Min(10),
             Constraint::Length(1),
         ])
@@ -573,6 +589,20 @@ mod tui {
             c.extend(kv("seq gaps", s.seq_gaps.to_string()));
             c.extend(kv("sim t", format!("{:.2} s", s.sim_time_ns as f64 * 1e-9)));
             lines.push(Line::from(c));
+            // The cycle rate gives the period: a compute time over it is a finding.
+            let period_ns = app
+                .feed
+                .as_ref()
+                .and_then(|fd| fd.command_rate_hz)
+                .filter(|hz| *hz > 0.0)
+                .map_or(0, |hz| (1e9 / hz) as u64);
+            let v = status_verdict(&s, period_ns);
+            let style = if v.healthy() {
+                Style::default().fg(Color::Green)
+            } else {
+                Style::default().fg(Color::Yellow)
+            };
+            lines.push(Line::from(Span::styled(format!(" verdict: {v}"), style)));
         }
         f.render_widget(Paragraph::new(lines), head);
         f.render_widget(
@@ -655,10 +685,15 @@ mod tui {
                 ]
                 .concat(),
             ));
-            l.push(Line::from(kv(
-                "wake latency max",
-                fmt_us(s.wake_latency_ns_max),
-            )));
+            // Paced and lockstep wake on the plant's state: no own clock to be late.
+            l.push(Line::from(if s.wake_latency_ns_max == 0 && s.cycles > 0 {
+                kv(
+                    "wake latency max",
+                    "— (realtime mode only: paced/lockstep wake on the state)".into(),
+                )
+            } else {
+                kv("wake latency max", fmt_us(s.wake_latency_ns_max))
+            }));
         }
         l.push(Line::from(
             [kv("compute p50", p50), kv("p99", p99), kv("max", pmax)].concat(),
@@ -790,6 +825,19 @@ mod tests {
         assert_eq!(v["hold_reason"], 2);
         assert_eq!(v["error"][3], 0.5);
         assert_eq!(v["robot"], "r1");
+        assert_eq!(v["verdict"], "healthy");
         assert!(v.get("traj_refused").is_some() && v.get("mode").is_some());
+    }
+
+    #[test]
+    fn a_compute_time_over_the_period_is_a_finding_not_silence() {
+        let mut s = ControllerStatus::zeroed();
+        s.compute_ns_max = 2_219_000;
+        assert!(status_verdict(&s, 0).healthy(), "period unknown");
+        let v = status_verdict(&s, 1_000_000).to_string();
+        assert!(
+            v.contains("2219 µs, over the 1000 µs period") && v.contains("docs/deploy.md"),
+            "{v}"
+        );
     }
 }

@@ -87,7 +87,11 @@ fn recover(dir: &Path) -> Result<ExitCode, CliError> {
     }
     if parts.is_empty() {
         return Err(CliError::msg(format!(
-            "{}: no record.ring here nor in controller/ or plant/: nothing to recover",
+            "{}: no record.ring here nor in controller/ or plant/: nothing to recover. \
+             Recovery reads the ring file a process leaves in its own output folder \
+             (<out>/controller/record.ring, <out>/plant/record.ring): give that folder; a \
+             copied or cut .mcap alone has no ring to recover from \
+             (`omm replay --partial FILE.mcap` replays what it holds)",
             dir.display()
         )));
     }

@@ -1,6 +1,8 @@
 //! `omm replay FILE.mcap`: re-runs the law over a controller record and
 //! compares every command with the recorded one, bit for bit
-//! (`docs/recording.md`). Exit 0 only when all are identical.
+//! (`docs/recording.md`). Exit 0 only when all are identical and the file
+//! is complete; a file cut short (a killed run, a partial copy) says so
+//! and exits 1 unless `--partial` accepts what it holds.
 
 use crate::cli::CliError;
 use clap::Args as ClapArgs;
@@ -18,7 +20,11 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     scenario: Option<String>,
     /// Replay with this controller instead of the recorded one.
-    #[arg(long, value_name = "ahc|ctc|tde")]
+    /// Accept a record that is cut short: exit 0 when the cycles it holds are identical.
+    #[arg(long)]
+    partial: bool,
+    #[arg(long, value_name = "KIND",
+          value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(|k| k.name())))]
     controller: Option<String>,
 }
 
@@ -30,7 +36,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     };
     let controller = match &args.controller {
         Some(c) => Some(ControllerKind::parse(c).ok_or_else(|| {
-            CliError::arg("--controller", format!("'{c}' must be ahc, ctc or tde"))
+            CliError::arg("--controller", format!("'{c}' must be one of {}", ControllerKind::names()))
         })?),
         None => None,
     };
@@ -63,12 +69,32 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         match (&r.cut_short, r.damaged) {
             (Some(c), true) =>
                 format!("; the file {c}: only the cycles before the damage were replayed"),
-            (Some(c), false) => format!("; the file {c}: `omm record recover` completes it"),
+            (Some(c), false) => {
+                let ring = args.file.with_file_name("record.ring");
+                if ring.exists() {
+                    format!(
+                        "; the file is cut short ({c}): `omm record recover {}` completes it from {}",
+                        args.file.parent().map_or(".".into(), |p| p.display().to_string()),
+                        ring.display()
+                    )
+                } else {
+                    format!(
+                        "; the file is cut short ({c}) and there is no record.ring beside it \
+                         to recover the rest from: only the cycles before the cut were replayed"
+                    )
+                }
+            }
             (None, _) => String::new(),
         }
     );
+    let cut = r.cut_short.is_some() && !args.partial;
+    if cut && !r.damaged {
+        eprintln!(
+            "omm replay: the record is cut short: exit 1 (--partial accepts the cycles it holds)"
+        );
+    }
     Ok(
-        if r.commands > 0 && r.identical == r.commands && !r.damaged {
+        if r.commands > 0 && r.identical == r.commands && !r.damaged && !cut {
             ExitCode::SUCCESS
         } else {
             ExitCode::from(1)

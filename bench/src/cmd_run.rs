@@ -30,22 +30,29 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc` (adaptive hybrid control) or `ctc` (computed torque, the baseline).
-    #[arg(long, default_value = "ahc")]
+    /// The arm law: `ahc` (adaptive hybrid control), `ctc` (computed
+    /// torque, the baseline) or `tde` (time-delay estimation).
+    #[arg(long, default_value = "ahc",
+          value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(|k| k.name())))]
     controller: String,
     /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle
     /// paces the controller: each state is answered and applied in its own
     /// period) or `lockstep` (deterministic, faster than real time).
-    /// Paced is the default: measured here (`omm bench`), its
-    /// sense-to-actuate delay is p50 82 µs against 992 µs in realtime (README).
-    #[arg(long, default_value = "paced")]
+    /// Paced is the default: its sense-to-actuate delay is about 1/24 of
+    /// realtime's (`omm bench`; the figures are in README.md and bench/RESULTS.md).
+    #[arg(long, default_value = "paced",
+          value_parser = clap::builder::PossibleValuesParser::new(omm_plant::bridge::Mode::ALL.map(omm_plant::bridge::Mode::name)))]
     mode: String,
     /// Run length [s]: wall-clock in realtime and paced, simulated in lockstep.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]
     duration: f64,
-    /// Output directory (created).
-    #[arg(long, default_value = "out/run")]
-    out: PathBuf,
+    /// Output directory: created, or refused when it holds files unless
+    /// --force [default: a fresh out/run/<UTC timestamp>/, linked as out/run/latest].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a --out directory that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// Robot name in the service names `omm/<robot>/…`.
     #[arg(long, default_value = omm_shared::abi::DEFAULT_ROBOT)]
     robot: String,
@@ -216,6 +223,9 @@ fn merge(
         "seq_gaps": at(ctl, &["seq_gaps"]),
         "faults": at(ctl, &["faults"]),
         "loop_allocations": at(ctl, &["loop_allocations"]),
+        "law_faults": at(ctl, &["law_faults"]),
+        "seq_resets": at(ctl, &["seq_resets"]),
+        "period_ns": at(ctl, &["period_ns"]),
         "rss_kb": at(ctl, &["rss_kb"]),
         "tracking": at(ctl, &["tracking"]),
         "latency_ns": Value::Object(latency),
@@ -241,6 +251,27 @@ fn merge(
             "sense_to_actuate_hgrm": "plant/sense_to_actuate.hgrm",
         },
     })
+}
+
+/// The counters of a merged summary, for [`omm_shared::health::verdict`].
+fn health_counters(s: &Value) -> omm_shared::health::Counters {
+    let u = |path: &[&str]| at(s, path).as_u64();
+    let p = |k: &str| u(&["plant", k]);
+    omm_shared::health::Counters {
+        loop_allocations: u(&["loop_allocations", "count"]).unwrap_or(0)
+            + u(&["plant", "loop_allocations", "count"]).unwrap_or(0),
+        law_faults: u(&["law_faults"]).unwrap_or(0),
+        faults: u(&["faults"]).unwrap_or(0),
+        overruns: u(&["overruns"]).unwrap_or(0) + p("overruns").unwrap_or(0),
+        compute_max_ns: u(&["latency_ns", "compute", "max"]).unwrap_or(0),
+        period_ns: u(&["period_ns"]).unwrap_or(0),
+        seq_gaps: u(&["seq_gaps"]).unwrap_or(0),
+        late_answers: p("late_answers"),
+        lockstep_timeouts: p("lockstep_timeouts"),
+        unmatched_commands: p("unmatched_commands"),
+        foreign_samples: u(&["foreign_samples"]),
+        seq_resets: u(&["seq_resets"]),
+    }
 }
 
 fn num(v: &Value) -> String {
@@ -354,6 +385,15 @@ fn print_summary(s: &Value, dir: &Path) {
             num(at(h, &["count"]))
         );
     }
+    if at(s, &["mode"]).as_str() != Some("realtime") && at(lat, &["wake", "count"]).as_u64() == Some(0) {
+        println!(
+            "(wake is empty: it is the lateness of the controller's own 1 kHz clock, which only \
+             realtime mode uses; in {} mode the controller wakes on the plant's state, and \
+             round_trip and sense_to_actuate are the timing figures)",
+            at(s, &["mode"]).as_str().unwrap_or("?")
+        );
+    }
+    println!("verdict: {}", at(s, &["verdict"]).as_str().unwrap_or("?"));
     println!("wrote {}", dir.join("summary.json").display());
 }
 
@@ -376,7 +416,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let kind = ControllerKind::parse(&args.controller).ok_or_else(|| {
         CliError::arg(
             "--controller",
-            format!("'{}' is not one of ahc, ctc", args.controller),
+            format!("'{}' is not one of {}", args.controller, ControllerKind::names()),
         )
     })?;
     if !matches!(args.mode.as_str(), "realtime" | "paced" | "lockstep") {
@@ -398,13 +438,15 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let scenario = Scenario::load(&args.scenario).map_err(|e| CliError::arg("--scenario", e))?;
     let plant_exe = sibling_binary("omm-plant")?;
     let ctl_exe = sibling_binary("omm-controller")?;
-    let dir = &args.out;
-    for sub in ["plant", "controller"] {
-        let d = dir.join(sub);
-        std::fs::create_dir_all(&d)
-            .map_err(|e| CliError::arg("--out", format!("{}: {e}", d.display())))?;
-        // Never merge a previous run's results.
-        let _ = std::fs::remove_file(d.join("summary.json"));
+    // The run folder (omm_shared::outdir): fresh, or an empty/--force --out.
+    let run_dir = omm_shared::outdir::run_dir("run", args.out.as_deref(), args.force)
+        .map_err(|e| CliError::arg("--out", e.to_string()))?;
+    let dir = &run_dir;
+    if args.force {
+        for sub in ["plant", "controller"] {
+            // Never merge a previous run's results.
+            let _ = std::fs::remove_file(dir.join(sub).join("summary.json"));
+        }
     }
     rt::install_stop_handler().map_err(CliError::msg)?;
 
@@ -425,6 +467,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         .collect();
         if let Some(dom) = &args.domain {
             v.extend(["--domain".to_string(), dom.clone()]);
+        }
+        if args.force {
+            v.push("--force".to_string());
         }
         v.extend_from_slice(extra);
         v
@@ -528,7 +573,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             plant.tail_lines(TAIL_LINES, "\n")
         ))
     })?;
-    let summary = merge(
+    let mut summary = merge(
         &ctl_summary,
         &plant_summary,
         &args,
@@ -536,6 +581,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         wall_s,
         interrupted,
     );
+    let verdict = omm_shared::health::verdict(&health_counters(&summary));
+    summary["verdict"] = json!(verdict.to_string());
+    summary["healthy"] = json!(verdict.healthy());
     let path = dir.join("summary.json");
     std::fs::write(
         &path,
@@ -593,7 +641,8 @@ mod tests {
             controller: "ahc".into(),
             mode: "lockstep".into(),
             duration: 3.0,
-            out: "x".into(),
+            out: None,
+            force: false,
             robot: "robot0".into(),
             domain: None,
         };

@@ -14,15 +14,22 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc`, `ctc`, `tde`, `both` (AHC and CTC) or `all` (CTC, TDE, AHC).
-    #[arg(long, default_value = "both")]
+    /// One law (`ahc`, `ctc`, `tde`), `both` (AHC and CTC) or `all` (every law).
+    #[arg(long, default_value = "both",
+          value_parser = clap::builder::PossibleValuesParser::new(
+              ControllerKind::ALL.map(|k| k.name()).into_iter().chain(["both", "all"])))]
     controller: String,
     /// Simulated time [s] (default: the scenario's `duration_s`).
     #[arg(long)]
     duration: Option<f64>,
-    /// Output directory (created): `<controller>/trajectory.csv`, `summary.json`, PNG plots.
-    #[arg(long, default_value = "out/sim")]
-    out: PathBuf,
+    /// Output directory: `<controller>/trajectory.csv`, `summary.json`, PNG
+    /// plots; refused when it holds files unless --force [default: a fresh
+    /// out/sim/<UTC timestamp>/, linked as out/sim/latest].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a --out directory that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// Write every N-th period to the CSV and plots (statistics use every period).
     #[arg(long, default_value_t = 10)]
     log_every: u64,
@@ -50,7 +57,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         s => vec![ControllerKind::parse(s).ok_or_else(|| {
             CliError::arg(
                 "--controller",
-                format!("'{s}' is not one of ahc, ctc, tde, both, all"),
+                format!("'{s}' is not one of {}, both, all", ControllerKind::names()),
             )
         })?],
     };
@@ -64,8 +71,8 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     if args.log_every == 0 {
         return Err(CliError::arg("--log-every", "must be ≥ 1"));
     }
-    std::fs::create_dir_all(&args.out)
-        .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+    let out = omm_shared::outdir::run_dir("sim", args.out.as_deref(), args.force)
+        .map_err(|e| CliError::arg("--out", e.to_string()))?;
 
     let mut results = Vec::new();
     let mut all_rows: Vec<(&str, Vec<Row>)> = Vec::new();
@@ -104,7 +111,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         }
         sim_seconds += duration;
         wall += elapsed;
-        let dir = args.out.join(name);
+        let dir = out.join(name);
         std::fs::create_dir_all(&dir)
             .map_err(|e| CliError::arg("--out", format!("{}: {e}", dir.display())))?;
         omm_bench::report::write_csv(&dir.join("trajectory.csv"), &rows).map_err(CliError::msg)?;
@@ -122,14 +129,14 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         "printed_learning_law".into(),
         serde_json::json!(args.printed_learning_law),
     );
-    let path = args.out.join("summary.json");
+    let path = out.join("summary.json");
     std::fs::write(
         &path,
         serde_json::to_string_pretty(&serde_json::Value::Object(summary)).unwrap() + "\n",
     )
     .map_err(|e| CliError::arg("--out", format!("{}: {e}", path.display())))?;
     let runs: Vec<(&str, &[Row])> = all_rows.iter().map(|(n, r)| (*n, r.as_slice())).collect();
-    let plots = omm_bench::report::error_plots(&args.out, &runs).map_err(CliError::msg)?;
+    let plots = omm_bench::report::error_plots(&out, &runs).map_err(CliError::msg)?;
 
     println!(
         "omm sim: scenario '{}', {duration} s simulated per controller",
@@ -144,7 +151,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     for (n, _) in &results {
         println!(
             "wrote {}",
-            args.out.join(n).join("trajectory.csv").display()
+            out.join(n).join("trajectory.csv").display()
         );
     }
     for p in plots {

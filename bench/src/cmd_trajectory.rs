@@ -16,13 +16,20 @@
 //! The start is `--start-in` seconds after the controller's trajectory time
 //! (`ControllerStatus.sim_time_ns`). A file of more than 64 points is
 //! streamed: message k + 1 starts at the second-to-last point of message k
-//! and holds the points after it, and is sent as soon as message k is
-//! accepted (before its own start); the controller's path is then the same
-//! as if the file had been one message. The command exits 0 once the last
+//! and holds the points after it; the controller's path is then the same as
+//! if the file had been one message. A message is sent once its start is
+//! within [`LEAD_NS`] (2 s) of the controller's trajectory time and fewer
+//! than [`MAX_IN_FLIGHT`] (8) sent messages wait for their start, so a dense
+//! file never outruns the controller (nor floods its queue of 16).
+//! `--config FILE` checks every message against the controller's limits
+//! before the first is sent; a refusal names the point, the axis, the
+//! value and the limit. The command exits 0 once the last
 //! message is accepted, 1 when the controller refuses one (with the reason)
 //! or gives no verdict within `--timeout` (and for other errors), 2 for a bad file.
 
 use crate::cli::CliError;
+use omm_controller::config::ControllerConfig;
+use omm_controller::trajectory::check_message;
 use omm_shared::abi::{
     qos, refusal_reason_name, status_service, trajectory_service, validate_robot_name,
     ControllerStatus, Trajectory, DEFAULT_ROBOT, REFERENCE_TRAJECTORY, TRAJ_FLAG_QD,
@@ -74,7 +81,19 @@ struct SendArgs {
     /// (wall clock, beyond the message's start).
     #[arg(long, value_name = "S", default_value_t = 30.0)]
     timeout: f64,
+    /// The controller's configuration (its `[trajectory]` limits): every
+    /// message is checked against them before the first is sent, so a file
+    /// that would be refused part-way is never started, and a refusal names
+    /// the point, the axis, the value and the limit.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
 }
+
+/// Messages sent but not yet spliced in, at most (the controller keeps 16 waiting).
+pub const MAX_IN_FLIGHT: usize = 8;
+/// How far ahead of the controller's trajectory time a message may start
+/// when it is sent [ns]: the lead that covers the status delay (10 Hz).
+pub const LEAD_NS: u64 = 2_000_000_000;
 
 /// One waypoint of a file.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -384,6 +403,15 @@ fn send(a: SendArgs) -> Result<ExitCode, CliError> {
             return Ok(ExitCode::from(2));
         }
     };
+    let limits = match &a.config {
+        Some(p) => Some(
+            ControllerConfig::load(p)
+                .map_err(|e| CliError::arg("--config", e))?
+                .trajectory
+                .limits(),
+        ),
+        None => None,
+    };
     let parts = chunks(pts.len());
     if a.start_in == 0.0 && parts.len() > 1 {
         return Err(CliError::arg(
@@ -454,50 +482,108 @@ fn send(a: SendArgs) -> Result<ExitCode, CliError> {
         );
     }
     let origin = a.file.display().to_string();
-    let mut last_end_ns = 0;
-    for (k, &(base, first, end)) in parts.iter().enumerate() {
-        let seq = k as u64 + 1;
-        let (t_base, start_ns) = match base {
-            None => (0.0, t0_ns),
-            Some(b) => (pts[b].t, t0_ns + (pts[b].t * 1e9).round() as u64),
-        };
-        let mut m = message(&pts, first, end, t_base, start_ns, seq);
-        m.stamp_ns = ipc::monotonic_ns();
-        let (acc0, ref0) = (st.traj_accepted, st.traj_refused.iter().sum::<u64>());
-        tx.send(&m)
-            .map_err(|e| CliError::msg(format!("{tname}: {e}")))?;
-        let lines = format!("{origin} lines {}–{}", pts[first].line, pts[end - 1].line);
-        last_end_ns = start_ns.max(st.sim_time_ns) + m.time_from_start_ns[m.n_points as usize - 1];
-        // Wait for the verdict: accepted at its start, refused at receipt or at its start.
-        let wall_to_start =
-            Duration::from_secs_f64(start_ns.saturating_sub(st.sim_time_ns) as f64 * 1e-9);
-        let until = Instant::now() + wall_to_start + timeout;
-        loop {
-            let Some(s) = wait_status(until) else {
-                return Err(CliError::msg(format!(
-                    "no verdict on message {seq} ({lines}) within {} s after its start: the controller's trajectory time is {:.3} s, the message starts at {:.3} s",
-                    a.timeout,
-                    st.sim_time_ns as f64 * 1e-9,
-                    start_ns as f64 * 1e-9
-                )));
+    // Every message, built before the first is sent.
+    let msgs: Vec<(Trajectory, String)> = parts
+        .iter()
+        .enumerate()
+        .map(|(k, &(base, first, end))| {
+            let (t_base, start_ns) = match base {
+                None => (0.0, t0_ns),
+                Some(b) => (pts[b].t, t0_ns + (pts[b].t * 1e9).round() as u64),
             };
-            st = s;
-            if st.traj_refused.iter().sum::<u64>() > ref0 && st.traj_last_refused_seq == seq {
+            let m = message(&pts, first, end, t_base, start_ns, k as u64 + 1);
+            let lines = format!("{origin} lines {}–{}", pts[first].line, pts[end - 1].line);
+            (m, lines)
+        })
+        .collect();
+    if let Some(l) = &limits {
+        for (m, lines) in &msgs {
+            if let Err(r) = check_message(m, l, st.sim_time_ns) {
                 eprintln!(
-                    "omm trajectory send: the controller refused message {seq} ({lines}): {}",
-                    refusal_reason_name(st.traj_last_refusal)
+                    "omm trajectory send: message {} ({lines}) would be refused, nothing sent: {r}",
+                    m.seq
                 );
                 return Ok(ExitCode::from(1));
             }
-            if st.traj_accepted > acc0 && st.traj_last_accepted_seq == seq {
-                break;
-            }
         }
-        println!(
-            "omm trajectory send: message {seq}/{} accepted ({lines}, {} points)",
-            parts.len(),
-            end - first
-        );
+    }
+    let explain = |m: &Trajectory, code: u32, now_ns: u64| -> String {
+        let l = limits.unwrap_or_else(|| ControllerConfig::default().trajectory.limits());
+        match check_message(m, &l, now_ns) {
+            Err(r) if r.code == code => format!(
+                "{r}{}",
+                if limits.is_none() {
+                    " (checked against the default limits; --config FILE checks the controller's)"
+                } else {
+                    ""
+                }
+            ),
+            _ => format!(
+                "{} (decided at the splice, against the desired state then: the controller's \
+                 log names the point and the axis at its exit)",
+                refusal_reason_name(code)
+            ),
+        }
+    };
+    // Streams: a message goes out once its start is within LEAD_NS of the
+    // controller's trajectory time and fewer than MAX_IN_FLIGHT wait, so a
+    // long file never outruns the controller nor floods its queue.
+    let (acc0, ref0) = (st.traj_accepted, st.traj_refused.iter().sum::<u64>());
+    let (mut sent, mut accepted) = (0usize, 0usize);
+    let mut last_end_ns = 0;
+    while accepted < msgs.len() {
+        while sent < msgs.len()
+            && sent - accepted < MAX_IN_FLIGHT
+            && (sent == accepted
+                || msgs[sent].0.start_time_ns <= st.sim_time_ns.saturating_add(LEAD_NS))
+        {
+            let mut m = msgs[sent].0;
+            m.stamp_ns = ipc::monotonic_ns();
+            tx.send(&m)
+                .map_err(|e| CliError::msg(format!("{tname}: {e}")))?;
+            last_end_ns =
+                m.start_time_ns.max(st.sim_time_ns) + m.time_from_start_ns[m.n_points as usize - 1];
+            sent += 1;
+        }
+        // Wait for progress: accepted at its start, refused at receipt or at its start.
+        let (m, lines) = &msgs[accepted];
+        let wall_to_start =
+            Duration::from_secs_f64(m.start_time_ns.saturating_sub(st.sim_time_ns) as f64 * 1e-9);
+        let until = Instant::now() + wall_to_start + timeout;
+        let Some(s) = wait_status(until) else {
+            return Err(CliError::msg(format!(
+                "no verdict on message {} ({lines}) within {} s after its start: the controller's \
+                 trajectory time is {:.3} s, the message starts at {:.3} s; {accepted} of {} \
+                 message(s) accepted",
+                m.seq,
+                a.timeout,
+                st.sim_time_ns as f64 * 1e-9,
+                m.start_time_ns as f64 * 1e-9,
+                msgs.len()
+            )));
+        };
+        st = s;
+        let seq_refused = st.traj_last_refused_seq;
+        if st.traj_refused.iter().sum::<u64>() > ref0 && (1..=sent as u64).contains(&seq_refused) {
+            let (rm, rlines) = &msgs[seq_refused as usize - 1];
+            eprintln!(
+                "omm trajectory send: the controller refused message {seq_refused} ({rlines}): {}; \
+                 {accepted} of {} message(s) were accepted before it",
+                explain(rm, st.traj_last_refusal, st.sim_time_ns),
+                msgs.len()
+            );
+            return Ok(ExitCode::from(1));
+        }
+        let now_accepted = ((st.traj_accepted - acc0) as usize).min(sent);
+        for (m, lines) in &msgs[accepted..now_accepted] {
+            println!(
+                "omm trajectory send: message {}/{} accepted ({lines}, {} points)",
+                m.seq,
+                msgs.len(),
+                m.n_points
+            );
+        }
+        accepted = now_accepted;
     }
     println!(
         "omm trajectory send: {} point(s) in {} message(s) accepted; the last point is at trajectory time {:.3} s",

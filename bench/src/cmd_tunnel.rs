@@ -19,16 +19,26 @@ pub struct Args {
     args: Vec<String>,
 }
 
+/// What to do when omm-tunnel is not built.
+const HOW: &str = "omm-tunnel is not built: run `cargo build --release -p omm-tunnel` \
+     (its own crate: Zenoh takes a while to build; docs/monitor.md), then \
+     `omm tunnel --help` shows its options";
+
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     use std::os::unix::process::CommandExt;
-    let exe = omm_bench::procs::sibling("omm-tunnel")
-        .or_else(|| omm_bench::procs::on_path("omm-tunnel"))
-        .ok_or_else(|| {
-            CliError::msg(
-                "omm-tunnel is not built: run `cargo build --release -p omm-tunnel` \
-                 (its own crate: Zenoh takes a while to build)",
-            )
-        })?;
+    let Some(exe) =
+        omm_bench::procs::sibling("omm-tunnel").or_else(|| omm_bench::procs::on_path("omm-tunnel"))
+    else {
+        if args.args.iter().any(|a| a == "--help" || a == "-h") {
+            // Help is not an error: what the command is, and how to get it.
+            println!(
+                "omm tunnel: relays telemetry between iceoryx2 domains/hosts over Zenoh by \
+                 running omm-tunnel with the same arguments.\n{HOW}"
+            );
+            return Ok(ExitCode::SUCCESS);
+        }
+        return Err(CliError::msg(HOW));
+    };
     // Replaces this process: signals and the exit status are omm-tunnel's.
     let e = std::process::Command::new(&exe).args(&args.args).exec();
     Err(CliError::msg(format!("cannot run {}: {e}", exe.display())))

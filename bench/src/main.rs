@@ -13,6 +13,7 @@ use cli::CliError;
 
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
+mod cmd_check;
 mod cmd_model;
 mod cmd_monitor;
 mod cmd_record;
@@ -34,6 +35,8 @@ struct Cli {
 enum Command {
     // ADD A SUBCOMMAND (2/3): its variant (`Sim`, `Bench`, ...). The doc
     // comment is the one-line summary in `omm --help`.
+    /// Check scenarios, controller configurations, sweeps and waypoint files without running anything.
+    Check(cmd_check::Args),
     /// Evaluate the unified model (M, C, G, bias, J0, J0⁺) at one state; print JSON.
     Model(cmd_model::Args),
     /// Simulate Section IV in one process (AHC vs CTC); CSV, summary.json, plots.
@@ -54,13 +57,26 @@ enum Command {
     Tunnel(cmd_tunnel::Args),
 }
 
-fn main() -> Result<ExitCode, CliError> {
+/// Exit status: 0 ok, 1 runtime failure, 2 usage or configuration error
+/// (README "Exit codes"); 130 after Ctrl-C.
+fn main() -> ExitCode {
+    match run() {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("omm: {e}");
+            ExitCode::from(e.code())
+        }
+    }
+}
+
+fn run() -> Result<ExitCode, CliError> {
     let cli = match Cli::try_parse() {
         Ok(cli) => cli,
         Err(e) => return cli::clap_exit(e),
     };
     match cli.command {
         // ADD A SUBCOMMAND (3/3): its dispatch.
+        Command::Check(args) => cmd_check::run(args),
         Command::Model(args) => cmd_model::run(args),
         Command::Run(args) => cmd_run::run(args),
         Command::Sim(args) => cmd_sim::run(args),

@@ -3,7 +3,9 @@
 //!
 //! A [`Proc`] is spawned with stdout and stderr in a log file, stopped by
 //! pid (a signal, then SIGKILL after a grace period), and always reaped —
-//! also when the caller fails half-way (`Drop`).
+//! also when the caller fails half-way (`Drop`). It dies with its parent
+//! (`PR_SET_PDEATHSIG` = SIGTERM): a `kill -9` of `omm run` stops the
+//! plant and the controller it started, within their clean-stop time.
 
 use std::fs::File;
 use std::os::unix::process::CommandExt;
@@ -68,6 +70,24 @@ impl Proc {
         cmd.stdin(Stdio::null()).stdout(out).stderr(err);
         if group {
             cmd.process_group(0);
+        }
+        // The child dies with its parent: SIGTERM (a clean stop: the
+        // controller's final Hold, the outputs) when the thread that
+        // spawned it ends — also when the parent is killed with kill -9.
+        let parent = std::process::id() as libc::pid_t;
+        // SAFETY: the closure runs in the forked child before exec and calls
+        // only async-signal-safe functions (prctl, getppid, raise).
+        unsafe {
+            cmd.pre_exec(move || {
+                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                // The parent died before the prctl: no signal will come.
+                if libc::getppid() != parent {
+                    libc::raise(libc::SIGTERM);
+                }
+                Ok(())
+            });
         }
         let child = cmd.spawn().map_err(|e| {
             format!(

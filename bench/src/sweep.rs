@@ -68,12 +68,24 @@ fn set_path(root: &mut toml::Value, path: &str, v: &toml::Value) -> Result<(), S
     Ok(())
 }
 
-/// Loads `file` and runs every row; returns the Markdown table.
-pub fn run(file: &Path) -> Result<String, String> {
+/// A sweep file, checked: its controllers and one validated scenario per row.
+#[derive(Debug)]
+pub struct Loaded {
+    /// The file.
+    pub sweep: Sweep,
+    /// Its controllers.
+    pub kinds: Vec<ControllerKind>,
+    /// `(label, scenario)` of every row, each validated.
+    pub rows: Vec<(String, Scenario)>,
+}
+
+/// Reads `file`, checks it and builds every row's scenario (nothing runs):
+/// what `omm check` and [`run`] share.
+pub fn load(file: &Path) -> Result<Loaded, String> {
     let origin = file.display().to_string();
     let text = std::fs::read_to_string(file).map_err(|e| format!("{origin}: cannot read: {e}"))?;
-    let sweep: Sweep =
-        toml::from_str(&text).map_err(|e| format!("{origin}: {}", e.to_string().trim()))?;
+    let sweep: Sweep = toml::from_str(&text)
+        .map_err(|e| format!("{origin}: {}", omm_shared::strict::humanize(&e.to_string())))?;
     if !(sweep.duration.is_finite() && sweep.duration > 0.0 && sweep.duration <= 1e6) {
         return Err(format!(
             "{origin}: duration = {} must be in (0, 1e6] s",
@@ -84,8 +96,12 @@ pub fn run(file: &Path) -> Result<String, String> {
         .controllers
         .iter()
         .map(|c| {
-            ControllerKind::parse(c)
-                .ok_or_else(|| format!("{origin}: controllers: '{c}' is not one of ahc, ctc, tde"))
+            ControllerKind::parse(c).ok_or_else(|| {
+                format!(
+                    "{origin}: controllers: '{c}' is not one of {}",
+                    ControllerKind::names()
+                )
+            })
         })
         .collect::<Result<Vec<_>, _>>()?;
     let base = if sweep.scenario == "paper" {
@@ -97,18 +113,13 @@ pub fn run(file: &Path) -> Result<String, String> {
             .and_then(Path::parent)
             .unwrap_or(Path::new("."));
         let p = root.join(&sweep.scenario);
+        // The base file itself must load as it is (complete, or `defaults = true`).
+        Scenario::from_toml_file(&p).map_err(|e| format!("{origin}: scenario: {e}"))?;
         let t = std::fs::read_to_string(&p)
             .map_err(|e| format!("{origin}: scenario {}: {e}", p.display()))?;
         toml::from_str::<toml::Value>(&t).map_err(|e| format!("{}: {e}", p.display()))?
     };
-    let mut out = String::new();
-    let mut header = String::from("| row | controller | θ1 rms | θ2 rms | θ3 rms |");
-    let mut rule = String::from("|---|---|---|---|---|");
-    if sweep.max {
-        header.push_str(" θ1 max | θ2 max | θ3 max |");
-        rule.push_str("---|---|---|");
-    }
-    writeln!(out, "{header}\n{rule}").unwrap();
+    let mut rows = Vec::new();
     for row in &sweep.row {
         let mut v = base.clone();
         for (path, value) in &row.set {
@@ -118,9 +129,31 @@ pub fn run(file: &Path) -> Result<String, String> {
         let text = toml::to_string(&v).map_err(|e| e.to_string())?;
         let scenario = Scenario::from_toml_str(&text, &format!("{origin} row '{}'", row.label))
             .map_err(|e| e.to_string())?;
+        rows.push((row.label.clone(), scenario));
+    }
+    Ok(Loaded { sweep, kinds, rows })
+}
+
+/// Loads `file` and runs every row; returns the Markdown table.
+pub fn run(file: &Path) -> Result<String, String> {
+    let origin = file.display().to_string();
+    let Loaded {
+        sweep,
+        kinds,
+        rows: scenarios,
+    } = load(file)?;
+    let mut out = String::new();
+    let mut header = String::from("| row | controller | θ1 rms | θ2 rms | θ3 rms |");
+    let mut rule = String::from("|---|---|---|---|---|");
+    if sweep.max {
+        header.push_str(" θ1 max | θ2 max | θ3 max |");
+        rule.push_str("---|---|---|");
+    }
+    writeln!(out, "{header}\n{rule}").unwrap();
+    for (label, scenario) in &scenarios {
         for k in &kinds {
             let t: Tracking = simrun::run(
-                &scenario,
+                scenario,
                 &SimOptions {
                     kind: *k,
                     duration_s: sweep.duration,
@@ -129,8 +162,8 @@ pub fn run(file: &Path) -> Result<String, String> {
                 },
                 |_| {},
             )
-            .map_err(|e| format!("{origin} row '{}': {e}", row.label))?;
-            write!(out, "| {} | {} |", row.label, k.name().to_uppercase()).unwrap();
+            .map_err(|e| format!("{origin} row '{label}': {e}"))?;
+            write!(out, "| {label} | {} |", k.name().to_uppercase()).unwrap();
             let cols: &[&[f64; 6]] = if sweep.max {
                 &[&t.rms_after_settle, &t.max_after_settle]
             } else {

@@ -1,8 +1,12 @@
 //! Configuration of the `omm-controller` process (`config/controller.toml`).
 //!
-//! Every field has a default (an empty file is a valid configuration), a
-//! unit and a range; [`ControllerConfig::validate`] checks them all and its
-//! error names the field and the valid range. Unknown fields are rejected.
+//! Every field has a documented default, a unit and a range. A file writes
+//! every field (`config/controller.toml` does), or says `defaults = true`
+//! to take the default of each field it leaves out (then an empty file is
+//! the default configuration); a missing field is an error naming the file,
+//! the field and its form. [`ControllerConfig::validate`] checks every value
+//! and its error names the field and the valid range. Unknown fields are
+//! rejected.
 //! Command-line flags override the file (see `omm-controller --help`).
 //!
 //! Not real-time safe: loaded once before the loop.
@@ -29,6 +33,9 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// Every mode (help texts list their names).
+    pub const ALL: [Self; 3] = [Self::Realtime, Self::Paced, Self::Lockstep];
+
     /// `"realtime"`, `"paced"` or `"lockstep"`.
     pub fn name(&self) -> &'static str {
         match self {
@@ -95,6 +102,9 @@ pub enum Reference {
 }
 
 impl Reference {
+    /// Every reference (help texts list their names).
+    pub const ALL: [Self; 2] = [Self::Scenario, Self::Trajectory];
+
     /// `"scenario"` or `"trajectory"`.
     pub fn name(&self) -> &'static str {
         match self {
@@ -297,7 +307,9 @@ pub struct ControllerConfig {
     /// Realtime: wall-clock time. Lockstep: `duration_s / period` states answered.
     /// CLI `--duration`.
     pub duration_s: f64,
-    /// Output directory; files go to `<out>/controller/` (default `"out"`). CLI `--out`.
+    /// Output directory; files go to `<out>/controller/`, refused when that
+    /// holds files (CLI `--force` overrides). Default `""`: a fresh
+    /// `out/controller/<UTC timestamp>/` (`omm_shared::outdir`). CLI `--out`.
     pub out: String,
     /// `SCHED_FIFO` priority of the loop thread (default 80); 0..=99, 0 = stay
     /// `SCHED_OTHER`. CLI `--priority`.
@@ -349,7 +361,7 @@ impl Default for ControllerConfig {
             reference: Reference::Scenario,
             period_ns: 1_000_000,
             duration_s: 0.0,
-            out: "out".to_string(),
+            out: String::new(),
             priority: 80,
             cpu: 1,
             lock_memory: true,
@@ -433,12 +445,43 @@ fn positive(field: &str, v: f64, unit: &str) -> Result<(), ConfigError> {
 
 impl ControllerConfig {
     /// Parses and validates TOML text; `origin` names it in errors.
+    ///
+    /// Every field must be written unless the file says `defaults = true`
+    /// (`omm_shared::strict`: the check walks the serialised defaults, so
+    /// every field of the structure is covered).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
-        let cfg: Self = toml::from_str(text).map_err(|e| ConfigError {
+        Self::parse(text, origin, true)
+    }
+
+    /// [`ControllerConfig::from_toml_str`] as if the text said `defaults =
+    /// true`: for a configuration written by omm itself (a record's
+    /// metadata), whose newer fields take their defaults.
+    pub fn from_recorded_toml(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::parse(text, origin, false)
+    }
+
+    fn parse(text: &str, origin: &str, strict: bool) -> Result<Self, ConfigError> {
+        use omm_shared::strict;
+        let err = |field: &str, message: String| ConfigError {
             origin: origin.to_string(),
-            field: String::new(),
-            message: e.to_string().trim().to_string(),
-        })?;
+            field: field.to_string(),
+            message,
+        };
+        let mut table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| err("", strict::humanize(&e.to_string())))?;
+        let defaults =
+            strict::take_defaults(&mut table).map_err(|m| err(strict::DEFAULTS_KEY, m))?;
+        if strict && !defaults {
+            let reference = toml::Table::try_from(Self::default())
+                .map_err(|e| err("", e.to_string()))?;
+            if let Some(m) = strict::first_missing(&table, &reference, &[]) {
+                return Err(err(&m.path, m.to_string()));
+            }
+        }
+        let text = strict::without_defaults_line(text);
+        let cfg: Self = toml::from_str(&text)
+            .map_err(|e| err("", strict::humanize(&e.to_string())))?;
         cfg.validate().map_err(|mut e| {
             e.origin = origin.to_string();
             e
@@ -476,9 +519,6 @@ impl ControllerConfig {
                     self.duration_s
                 ),
             ));
-        }
-        if self.out.is_empty() {
-            return Err(field_err("out", "must not be empty".into()));
         }
         int_range("priority", self.priority, 0, 99, "")?;
         int_range("cpu", self.cpu, -1, 1023, "-1 = no pinning")?;
@@ -603,23 +643,84 @@ impl ControllerConfig {
 mod tests {
     use super::*;
 
+    /// A short file that takes the defaults of what it leaves out.
+    fn partial(text: &str, origin: &str) -> Result<ControllerConfig, ConfigError> {
+        ControllerConfig::from_toml_str(&format!("defaults = true\n{text}"), origin)
+    }
+
+    #[test]
+    fn a_missing_field_is_named_unless_the_file_takes_the_defaults() {
+        let e = ControllerConfig::from_toml_str("period_ns = 1000000\n", "c.toml").unwrap_err();
+        let s = e.to_string();
+        assert!(
+            s.starts_with(&format!("c.toml: {}: is missing: expected ", e.field))
+                && s.contains("defaults = true")
+                && s.contains("limits")
+                && s.contains("robot"),
+            "{s}"
+        );
+        let e = ControllerConfig::from_toml_str(
+            &toml::to_string(&ControllerConfig::default())
+                .unwrap()
+                .replace("robot = \"robot0\"", ""),
+            "c.toml",
+        )
+        .unwrap_err();
+        assert_eq!(e.field, "robot");
+        assert!(
+            e.to_string()
+                .contains("expected a string, e.g. `robot = \"robot0\"`"),
+            "{e}"
+        );
+        // Every field of the shipped file, removed in turn, is named.
+        let full = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../config/controller.toml"
+        ))
+        .unwrap();
+        let c = ControllerConfig::from_toml_str(&full, "controller.toml").unwrap();
+        let table = toml::Table::try_from(&c).unwrap();
+        let mut n = 0;
+        for (key, v) in &table {
+            if v.is_table() {
+                continue;
+            }
+            let cut: String = full
+                .lines()
+                .filter(|l| !l.starts_with(&format!("{key} =")))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            let e = ControllerConfig::from_toml_str(&cut, "c.toml").unwrap_err();
+            assert_eq!(&e.field, key, "{e}");
+            n += 1;
+        }
+        assert!(n > 15, "{n} top-level fields");
+        let e = ControllerConfig::from_toml_str(&full.replace("[limits]", "[limitz]"), "c.toml")
+            .unwrap_err();
+        assert!(e.to_string().contains("limits"), "{e}");
+        let e = ControllerConfig::from_toml_str("defaults = 1\n", "c.toml").unwrap_err();
+        assert!(e.to_string().contains("defaults"), "{e}");
+        let e = partial("period_ns = \"fast\"\n", "c.toml").unwrap_err().to_string();
+        assert!(!e.contains("u64") && e.contains("whole number"), "{e}");
+    }
+
     #[test]
     fn the_record_ring_lengths_are_checked_with_their_range() {
         let e =
-            ControllerConfig::from_toml_str("[record]\nring_cycles = 100\n", "c.toml").unwrap_err();
+            partial("[record]\nring_cycles = 100\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "record.ring_cycles");
         assert!(e.to_string().contains("2048..=4194304"), "{e}");
-        let e = ControllerConfig::from_toml_str("[record]\nring_trajectories = 1\n", "c.toml")
+        let e = partial("[record]\nring_trajectories = 1\n", "c.toml")
             .unwrap_err();
         assert_eq!(e.field, "record.ring_trajectories");
-        let c = ControllerConfig::from_toml_str("[record]\nenabled = false\n", "c.toml").unwrap();
+        let c = partial("[record]\nenabled = false\n", "c.toml").unwrap();
         assert!(!c.record.enabled);
         assert_eq!(c.record.ring_cycles, 16_384);
     }
 
     #[test]
     fn empty_file_is_the_defaults() {
-        let c = ControllerConfig::from_toml_str("", "x.toml").unwrap();
+        let c = partial("", "x.toml").unwrap();
         assert_eq!(c, ControllerConfig::default());
         assert_eq!(c.period_ns, 1_000_000);
         assert_eq!(c.state_timeout_ns(), 3_000_000);
@@ -630,46 +731,46 @@ mod tests {
 
     #[test]
     fn errors_name_the_file_the_field_and_the_range() {
-        let e = ControllerConfig::from_toml_str("period_ns = 0\n", "c.toml").unwrap_err();
+        let e = partial("period_ns = 0\n", "c.toml").unwrap_err();
         let s = e.to_string();
         assert!(s.starts_with("c.toml: period_ns: = 0"), "{s}");
         assert!(s.contains("100000..=100000000"), "{s}");
-        let e = ControllerConfig::from_toml_str("bogus_field = 1\n", "c.toml").unwrap_err();
+        let e = partial("bogus_field = 1\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("bogus_field"), "{e}");
         let e =
-            ControllerConfig::from_toml_str("[limits]\nposition_m = -1.0\n", "c.toml").unwrap_err();
+            partial("[limits]\nposition_m = -1.0\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "limits.position_m");
-        let e = ControllerConfig::from_toml_str("robot = \"a/b\"\n", "c.toml").unwrap_err();
+        let e = partial("robot = \"a/b\"\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "robot");
-        let e = ControllerConfig::from_toml_str("mode = \"fast\"\n", "c.toml").unwrap_err();
+        let e = partial("mode = \"fast\"\n", "c.toml").unwrap_err();
         assert!(
             e.to_string().contains("mode") || e.to_string().contains("fast"),
             "{e}"
         );
-        let e = ControllerConfig::from_toml_str("priority = 120\n", "c.toml").unwrap_err();
+        let e = partial("priority = 120\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("0..=99"), "{e}");
     }
 
     #[test]
     fn trajectory_limits_and_reference_are_validated() {
-        let c = ControllerConfig::from_toml_str("reference = \"trajectory\"\n", "c.toml").unwrap();
+        let c = partial("reference = \"trajectory\"\n", "c.toml").unwrap();
         assert_eq!(c.reference, Reference::Trajectory);
-        let e = ControllerConfig::from_toml_str("reference = \"teleop\"\n", "c.toml").unwrap_err();
+        let e = partial("reference = \"teleop\"\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("teleop"), "{e}");
-        let e = ControllerConfig::from_toml_str(
+        let e = partial(
             "[trajectory]\nmax_rate = [1.0, 1.0, 1.0, 0.0, 1.0, 1.0]\n",
             "c.toml",
         )
         .unwrap_err();
         assert_eq!(e.field, "trajectory.max_rate[3]");
         assert!(e.to_string().contains("(0, 1e4]"), "{e}");
-        let e = ControllerConfig::from_toml_str(
+        let e = partial(
             "[trajectory]\nposition_min = [5.0, -1.0, -1.0, -1.0, -1.0, -1.0]\nposition_max = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0]\n",
             "c.toml",
         )
         .unwrap_err();
         assert_eq!(e.field, "trajectory.position_min[0]");
-        let e = ControllerConfig::from_toml_str(
+        let e = partial(
             "[trajectory]\nmax_jump = [0.1, 0.1, 0.1, 0.1, 0.1, -0.1]\n",
             "c.toml",
         )
@@ -679,7 +780,7 @@ mod tests {
 
     #[test]
     fn lockstep_timeout_and_duration() {
-        let c = ControllerConfig::from_toml_str(
+        let c = partial(
             "mode = \"lockstep\"\nduration_s = 20.0\ncpu = -1\n",
             "c.toml",
         )

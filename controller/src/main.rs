@@ -17,8 +17,10 @@
 //! `record.ring` and `trajectory.ring` and its writer thread appends them
 //! to `record.mcap` and `trajectory.csv`.
 //!
-//! Exit codes: 0 ok; 1 I/O or runtime error; 2 invalid configuration;
-//! 3 another controller owns the robot; 4 incompatible IPC service.
+//! Exit codes (every omm binary, README "Exit codes"): 0 ok; 1 runtime
+//! failure (I/O, IPC at run time); 2 usage or configuration error — a bad
+//! flag or file, a `--out` holding another run's files, another controller
+//! owning the robot, an incompatible IPC service: restarting will not help.
 //!
 //! `main` stays thin: the loop is [`omm_controller::runtime::Controller`].
 
@@ -71,23 +73,32 @@ struct Cli {
     /// `paper` (built in) or a scenario TOML file [default: paper].
     #[arg(long, value_name = "paper|FILE")]
     scenario: Option<String>,
-    /// `ahc` or `ctc` [default: ahc].
-    #[arg(long, value_name = "ahc|ctc")]
+    /// The arm law: `ahc` (adaptive hybrid control), `ctc` (computed
+    /// torque) or `tde` (time-delay estimation) [default: ahc].
+    #[arg(long, value_name = "KIND",
+          value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(|k| k.name())))]
     controller: Option<String>,
     /// `realtime`, `paced` (the plant/bridge's cycle paces the loop) or
     /// `lockstep` [default: realtime].
-    #[arg(long, value_name = "realtime|paced|lockstep")]
+    #[arg(long, value_name = "MODE",
+          value_parser = clap::builder::PossibleValuesParser::new(Mode::ALL.map(|m| m.name())))]
     mode: Option<String>,
     /// `scenario` (the scenario's trajectory) or `trajectory` (messages on
     /// omm/<robot>/trajectory) [default: scenario].
-    #[arg(long, value_name = "scenario|trajectory")]
+    #[arg(long, value_name = "REFERENCE",
+          value_parser = clap::builder::PossibleValuesParser::new(Reference::ALL.map(|r| r.name())))]
     reference: Option<String>,
     /// Run length [s]; absent or 0 = until SIGINT/SIGTERM. Lockstep: states answered × period.
     #[arg(long, value_name = "S")]
     duration: Option<f64>,
-    /// Output directory; files go to DIR/controller/ [default: out].
+    /// Output directory; files go to DIR/controller/, refused when that
+    /// holds files unless --force [default: a fresh
+    /// out/controller/<timestamp>/, linked as out/controller/latest].
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    /// Write into a DIR/controller/ that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// CPU to pin the loop thread to, or `none` [default: 1].
     #[arg(long, value_name = "N|none")]
     cpu: Option<String>,
@@ -98,6 +109,12 @@ struct Cli {
     /// domain [default: OMM_IOX_PREFIX, else iceoryx2's].
     #[arg(long, value_name = "NAME")]
     domain: Option<String>,
+}
+
+/// Where the outputs go: `--out` (or the config's `out`), and `--force`.
+struct OutClaim {
+    out: Option<PathBuf>,
+    force: bool,
 }
 
 /// Why the process fails, with its exit code.
@@ -113,9 +130,8 @@ impl Fail {
     fn code(&self) -> u8 {
         match self {
             Self::Run(_) => 1,
-            Self::Config(_) => 2,
-            Self::Owned(_) => 3,
-            Self::Ipc(_) => 4,
+            // The configuration or the set-up is wrong: restarting will not help.
+            Self::Config(_) | Self::Owned(_) | Self::Ipc(_) => 2,
         }
     }
 
@@ -160,7 +176,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
             cli_error(
                 "controller",
                 "--controller",
-                format!("'{c}' must be ahc or ctc"),
+                format!("'{c}' must be one of {}", ControllerKind::names()),
             )
         })?;
     }
@@ -252,9 +268,13 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     .map_err(|e| Fail::Config(format!("scenario {}: {e}", cfg.scenario)))?;
     let law = ArmLaw::new(law_cfg)
         .map_err(|e| Fail::Config(format!("scenario {}: {e}", cfg.scenario)))?;
-    let dir = Path::new(&cfg.out).join("controller");
-    std::fs::create_dir_all(&dir)
-        .map_err(|e| Fail::Run(format!("cannot create {}: {e}", dir.display())))?;
+    // The run folder is claimed once the robot is ours (the loop thread,
+    // after its services): a refused start writes nothing anywhere.
+    let out_arg = (!cfg.out.is_empty()).then(|| PathBuf::from(&cfg.out));
+    let claim = OutClaim {
+        out: out_arg,
+        force: cli.force,
+    };
     rt::install_stop_handler().map_err(Fail::Run)?;
     let counting = alloc_count::counting_active();
     ipc::init_logging();
@@ -277,7 +297,7 @@ fn run(cli: &Cli) -> Result<(), Fail> {
     let handle = std::thread::Builder::new()
         .name(LOOP_THREAD.into())
         .stack_size(stack)
-        .spawn(move || loop_thread(cfg, scenario, law, dir, counting, loop_slot))
+        .spawn(move || loop_thread(cfg, scenario, law, claim, counting, loop_slot))
         .map_err(|e| Fail::Run(format!("cannot start the loop thread: {e}")))?;
     let r = handle.join();
     slot.close();
@@ -447,14 +467,20 @@ fn enter_realtime(cfg: &ControllerConfig, bounded: bool) -> rt::RtReport {
 /// writes the outputs. Runs on the loop thread, which owns every iceoryx2
 /// object (they are not `Send`).
 fn loop_thread(
-    cfg: ControllerConfig,
+    mut cfg: ControllerConfig,
     scenario: Scenario,
     law: ArmLaw,
-    dir: PathBuf,
+    claim: OutClaim,
     counting: bool,
     status: Arc<StatusSlot>,
 ) -> Result<(), Fail> {
     let mut services = open_services(&cfg.robot, status)?;
+    // The robot is ours: now the run folder (omm_shared::outdir).
+    let run_dir = omm_shared::outdir::run_dir("controller", claim.out.as_deref(), true)
+        .map_err(|e| cli_error("out", "--out", e.to_string()))?;
+    let dir = omm_shared::outdir::claim_sub(&run_dir, "controller", claim.force)
+        .map_err(|e| cli_error("out", "--out", e.to_string()))?;
+    cfg.out = run_dir.display().to_string();
     let ports = services.ports.take().expect("opened with ports");
     let loop_cfg = loop_config(&cfg, scenario.settle_s);
     let safety = SafetyConfig {
@@ -691,7 +717,11 @@ fn print_reference_line(cfg: &ControllerConfig, report: &RunReport) {
             r.counters.accepted,
             r.counters.refused_total(),
             r.counters.last_refused_seq,
-            omm_shared::abi::refusal_reason_name(r.counters.last_refusal),
+            if r.last_refusal_detail.code != 0 && !r.last_refusal_detail.what.is_empty() {
+                r.last_refusal_detail.to_string()
+            } else {
+                omm_shared::abi::refusal_reason_name(r.counters.last_refusal).to_string()
+            },
             r.active_seq
         );
     }

@@ -420,6 +420,8 @@ pub struct ReferenceSummary {
     /// Accepted / refused counts.
     #[serde(flatten)]
     pub counters: TrajCounters,
+    /// The last refusal in full (point, axis, value, limit); code 0 = none.
+    pub last_refusal_detail: crate::trajectory::Refusal,
 }
 
 /// The control loop: law, safety, measurements, and the ports it talks through.
@@ -1154,6 +1156,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 pending: self.follower.pending(),
                 first_splice_s: self.follower.first_splice_ns().map(|t| t as f64 * 1e-9),
                 counters: *self.follower.counters(),
+                last_refusal_detail: *self.follower.last_refusal(),
             },
         }
     }

@@ -220,6 +220,254 @@ impl TrajCounters {
     }
 }
 
+/// Why a message was refused, in full: the `TRAJ_REFUSED_*` code (the
+/// ABI's, in `ControllerStatus`) and what broke it — the point, the axis,
+/// the value and the limit. `Copy` and fixed size: the loop keeps the last
+/// one without allocating; [`std::fmt::Display`] words it (not real-time safe).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Refusal {
+    /// `TRAJ_REFUSED_*`.
+    pub code: u32,
+    /// What was checked: `"position"`, `"rate qd"`, `"secant rate"`, ….
+    pub what: &'static str,
+    /// Index of the point in the message (0-based).
+    pub point: u32,
+    /// Axis index `0..6` (`x, y, theta_b, theta1, theta2, theta3`), or
+    /// [`Refusal::NO_AXIS`].
+    pub axis: u32,
+    /// The offending value (SI units; seconds for times, the count for `n_points`).
+    pub value: f64,
+    /// The limit it broke (same unit).
+    pub limit: f64,
+    /// `time_from_start` of the point [s].
+    pub t_s: f64,
+}
+
+/// Axis names in `q` order (as in `config/controller.toml`).
+pub const AXIS_NAMES: [&str; 6] = ["x", "y", "theta_b", "theta1", "theta2", "theta3"];
+
+impl Refusal {
+    /// `axis` of a refusal that concerns no single axis.
+    pub const NO_AXIS: u32 = u32::MAX;
+
+    #[allow(clippy::too_many_arguments)]
+    const fn new(
+        code: u32,
+        what: &'static str,
+        point: usize,
+        axis: u32,
+        value: f64,
+        limit: f64,
+        t_ns: u64,
+    ) -> Self {
+        Self {
+            code,
+            what,
+            point: point as u32,
+            axis,
+            value,
+            limit,
+            t_s: t_ns as f64 * 1e-9,
+        }
+    }
+}
+
+impl std::fmt::Display for Refusal {
+    /// `point 3 (t = 1.500 s), axis theta2: secant rate 4.1 above the limit 3 (max_rate[5])`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let unit = |axis: u32| if axis < 2 { "m" } else { "rad" };
+        let axis = AXIS_NAMES.get(self.axis as usize).copied();
+        match (self.code, axis) {
+            (TRAJ_REFUSED_N_POINTS, _) => write!(
+                f,
+                "n_points = {} must be in 1..={} (with known flag bits only)",
+                self.value, self.limit
+            ),
+            (TRAJ_REFUSED_TIMES, _) => write!(
+                f,
+                "point {}: time_from_start {:.6} s is not after point {}'s {:.6} s",
+                self.point,
+                self.value,
+                self.point.saturating_sub(1),
+                self.limit
+            ),
+            (TRAJ_REFUSED_PAST, _) => write!(
+                f,
+                "every point is in the past: the last (point {}) ends at trajectory time \
+                 {:.3} s, before the controller's {:.3} s; start it later (a later start_time_ns)",
+                self.point, self.value, self.limit
+            ),
+            (TRAJ_REFUSED_NON_FINITE, Some(name)) => write!(
+                f,
+                "point {} (t = {:.3} s), axis {name}: {} = {} is not finite",
+                self.point, self.t_s, self.what, self.value
+            ),
+            (TRAJ_REFUSED_QUEUE_FULL, _) => write!(
+                f,
+                "{} messages already wait for their start",
+                self.limit
+            ),
+            (_, Some(name)) => {
+                let (u, per) = (unit(self.axis), if self.what.contains("rate") { "/s" } else { "" });
+                write!(
+                    f,
+                    "point {} (t = {:.3} s), axis {name}: {} {:.6} {u}{per} {} {:.6} {u}{per} ({})",
+                    self.point,
+                    self.t_s,
+                    self.what,
+                    self.value,
+                    if self.code == TRAJ_REFUSED_ENVELOPE && self.value < self.limit {
+                        "below the limit"
+                    } else {
+                        "above the limit"
+                    },
+                    self.limit,
+                    match self.code {
+                        TRAJ_REFUSED_ENVELOPE if self.value < self.limit =>
+                            format!("trajectory.position_min[{}]", self.axis),
+                        TRAJ_REFUSED_ENVELOPE => format!("trajectory.position_max[{}]", self.axis),
+                        TRAJ_REFUSED_RATE => format!("trajectory.max_rate[{}]", self.axis),
+                        TRAJ_REFUSED_JUMP => format!(
+                            "trajectory.max_jump[{}], from the desired state at the splice",
+                            self.axis
+                        ),
+                        _ => String::new(),
+                    }
+                )
+            }
+            _ => write!(
+                f,
+                "{} (point {})",
+                omm_shared::abi::refusal_reason_name(self.code),
+                self.point
+            ),
+        }
+    }
+}
+
+/// The receipt checks of a message at trajectory time `now_ns` against
+/// `limits` (what [`Follower::offer`] checks): its absolute start on
+/// success, the full [`Refusal`] otherwise. Real-time safe. The splice
+/// checks (`max_jump`, the secant from the splice state) need the path in
+/// force and are made when the message starts.
+pub fn check_message(m: &Trajectory, l: &TrajLimits, now_ns: u64) -> Result<u64, Refusal> {
+    let n = m.n_points as usize;
+    if n == 0 || n > TRAJ_MAX_POINTS || m.flags & !(TRAJ_FLAG_QD | TRAJ_FLAG_QDD) != 0 {
+        return Err(Refusal::new(
+            TRAJ_REFUSED_N_POINTS,
+            "n_points",
+            0,
+            Refusal::NO_AXIS,
+            n as f64,
+            TRAJ_MAX_POINTS as f64,
+            0,
+        ));
+    }
+    let has_qd = m.flags & TRAJ_FLAG_QD != 0;
+    let has_qdd = m.flags & TRAJ_FLAG_QDD != 0;
+    let t = |k: usize| m.time_from_start_ns[k];
+    for k in 0..n {
+        for i in 0..6 {
+            for (what, v, on) in [
+                ("position", m.q[k][i], true),
+                ("rate qd", m.qd[k][i], has_qd),
+                ("acceleration qdd", m.qdd[k][i], has_qdd),
+            ] {
+                if on && !v.is_finite() {
+                    return Err(Refusal::new(
+                        TRAJ_REFUSED_NON_FINITE,
+                        what,
+                        k,
+                        i as u32,
+                        v,
+                        f64::MAX,
+                        t(k),
+                    ));
+                }
+            }
+        }
+    }
+    for k in 1..n {
+        if t(k) <= t(k - 1) {
+            return Err(Refusal::new(
+                TRAJ_REFUSED_TIMES,
+                "time_from_start",
+                k,
+                Refusal::NO_AXIS,
+                t(k) as f64 * 1e-9,
+                t(k - 1) as f64 * 1e-9,
+                t(k),
+            ));
+        }
+    }
+    for k in 0..n {
+        for i in 0..6 {
+            let q = m.q[k][i];
+            if q < l.position_min[i] || q > l.position_max[i] {
+                let lim = if q < l.position_min[i] {
+                    l.position_min[i]
+                } else {
+                    l.position_max[i]
+                };
+                return Err(Refusal::new(
+                    TRAJ_REFUSED_ENVELOPE,
+                    "position",
+                    k,
+                    i as u32,
+                    q,
+                    lim,
+                    t(k),
+                ));
+            }
+            if has_qd && m.qd[k][i].abs() > l.max_rate[i] {
+                return Err(Refusal::new(
+                    TRAJ_REFUSED_RATE,
+                    "|rate qd|",
+                    k,
+                    i as u32,
+                    m.qd[k][i].abs(),
+                    l.max_rate[i],
+                    t(k),
+                ));
+            }
+        }
+    }
+    for k in 1..n {
+        let h = (t(k) - t(k - 1)) as f64 * 1e-9;
+        for i in 0..6 {
+            if (m.q[k][i] - m.q[k - 1][i]).abs() > l.max_rate[i] * h {
+                return Err(Refusal::new(
+                    TRAJ_REFUSED_RATE,
+                    "secant rate from the point before",
+                    k,
+                    i as u32,
+                    (m.q[k][i] - m.q[k - 1][i]).abs() / h,
+                    l.max_rate[i],
+                    t(k),
+                ));
+            }
+        }
+    }
+    let start_ns = if m.start_time_ns == 0 {
+        now_ns
+    } else {
+        m.start_time_ns
+    };
+    let end_ns = start_ns.saturating_add(t(n - 1));
+    if end_ns < now_ns {
+        return Err(Refusal::new(
+            TRAJ_REFUSED_PAST,
+            "end",
+            n - 1,
+            Refusal::NO_AXIS,
+            end_ns as f64 * 1e-9,
+            now_ns as f64 * 1e-9,
+            t(n - 1),
+        ));
+    }
+    Ok(start_ns)
+}
+
 /// The trajectory follower: the path in force, the messages waiting for
 /// their start, and the counters.
 #[derive(Debug, Clone)]
@@ -233,6 +481,7 @@ pub struct Follower {
     last_ns: u64,
     first_splice_ns: Option<u64>,
     counters: TrajCounters,
+    last_refusal: Refusal,
 }
 
 impl Follower {
@@ -254,6 +503,7 @@ impl Follower {
             last_ns: 0,
             first_splice_ns: None,
             counters: TrajCounters::default(),
+            last_refusal: Refusal::default(),
         }
     }
 
@@ -283,10 +533,16 @@ impl Follower {
         &self.counters
     }
 
+    /// The last refusal in full (point, axis, value, limit); code 0 = none.
+    pub fn last_refusal(&self) -> &Refusal {
+        &self.last_refusal
+    }
+
     /// Counts a refusal decided outside the follower (e.g. the controller
     /// follows its scenario). Real-time safe.
     pub fn refuse(&mut self, seq: u64, reason: u32) {
         self.counters.refuse(seq, reason);
+        self.last_refusal = Refusal::new(reason, "", 0, Refusal::NO_AXIS, 0.0, 0.0, 0);
     }
 
     /// Seq of the message in force, 0 = none (holding the armed pose).
@@ -326,6 +582,15 @@ impl Follower {
                 }
                 if self.n_pending == MAX_PENDING {
                     self.counters.refuse(msg.seq, TRAJ_REFUSED_QUEUE_FULL);
+                    self.last_refusal = Refusal::new(
+                        TRAJ_REFUSED_QUEUE_FULL,
+                        "queue",
+                        0,
+                        Refusal::NO_AXIS,
+                        MAX_PENDING as f64,
+                        MAX_PENDING as f64,
+                        0,
+                    );
                     return Err(TRAJ_REFUSED_QUEUE_FULL);
                 }
                 self.pending[self.n_pending] = Pending {
@@ -336,8 +601,9 @@ impl Follower {
                 Ok(())
             }
             Err(r) => {
-                self.counters.refuse(msg.seq, r);
-                Err(r)
+                self.counters.refuse(msg.seq, r.code);
+                self.last_refusal = r;
+                Err(r.code)
             }
         }
     }
@@ -349,56 +615,9 @@ impl Follower {
         self.n_pending -= 1;
     }
 
-    /// The receipt checks; the absolute start time on success.
-    fn check(&self, m: &Trajectory, now_ns: u64) -> Result<u64, u32> {
-        let n = m.n_points as usize;
-        if n == 0 || n > TRAJ_MAX_POINTS || m.flags & !(TRAJ_FLAG_QD | TRAJ_FLAG_QDD) != 0 {
-            return Err(TRAJ_REFUSED_N_POINTS);
-        }
-        let has_qd = m.flags & TRAJ_FLAG_QD != 0;
-        let has_qdd = m.flags & TRAJ_FLAG_QDD != 0;
-        for k in 0..n {
-            let bad = m.q[k].iter().any(|x| !x.is_finite())
-                || (has_qd && m.qd[k].iter().any(|x| !x.is_finite()))
-                || (has_qdd && m.qdd[k].iter().any(|x| !x.is_finite()));
-            if bad {
-                return Err(TRAJ_REFUSED_NON_FINITE);
-            }
-        }
-        for k in 1..n {
-            if m.time_from_start_ns[k] <= m.time_from_start_ns[k - 1] {
-                return Err(TRAJ_REFUSED_TIMES);
-            }
-        }
-        let l = &self.limits;
-        for k in 0..n {
-            for i in 0..6 {
-                if m.q[k][i] < l.position_min[i] || m.q[k][i] > l.position_max[i] {
-                    return Err(TRAJ_REFUSED_ENVELOPE);
-                }
-                if has_qd && m.qd[k][i].abs() > l.max_rate[i] {
-                    return Err(TRAJ_REFUSED_RATE);
-                }
-            }
-        }
-        for k in 1..n {
-            let h = (m.time_from_start_ns[k] - m.time_from_start_ns[k - 1]) as f64 * 1e-9;
-            for i in 0..6 {
-                if (m.q[k][i] - m.q[k - 1][i]).abs() > l.max_rate[i] * h {
-                    return Err(TRAJ_REFUSED_RATE);
-                }
-            }
-        }
-        let start_ns = if m.start_time_ns == 0 {
-            now_ns
-        } else {
-            m.start_time_ns
-        };
-        let end_ns = start_ns.saturating_add(m.time_from_start_ns[n - 1]);
-        if end_ns < now_ns {
-            return Err(TRAJ_REFUSED_PAST);
-        }
-        Ok(start_ns)
+    /// The receipt checks ([`check_message`]); the absolute start time on success.
+    fn check(&self, m: &Trajectory, now_ns: u64) -> Result<u64, Refusal> {
+        check_message(m, &self.limits, now_ns)
     }
 
     /// Splices in every waiting message whose start is due at trajectory
@@ -433,7 +652,10 @@ impl Follower {
                     self.counters.accepted += 1;
                     self.counters.last_accepted_seq = p.msg.seq;
                 }
-                Err(r) => self.counters.refuse(p.msg.seq, r),
+                Err(r) => {
+                    self.counters.refuse(p.msg.seq, r.code);
+                    self.last_refusal = r;
+                }
             }
         }
         self.last_ns = self.last_ns.max(now_ns);
@@ -441,7 +663,7 @@ impl Follower {
 
     /// Builds the path of `m` (absolute start `start_ns`) spliced at `at`
     /// into `scratch`; the path in force is untouched. Real-time safe.
-    fn build(&mut self, m: &Trajectory, start_ns: u64, at: u64) -> Result<(), u32> {
+    fn build(&mut self, m: &Trajectory, start_ns: u64, at: u64) -> Result<(), Refusal> {
         let n = m.n_points as usize;
         let has_qd = m.flags & TRAJ_FLAG_QD != 0;
         let has_qdd = m.flags & TRAJ_FLAG_QDD != 0;
@@ -449,7 +671,15 @@ impl Follower {
         let abs = |k: usize| start_ns.saturating_add(m.time_from_start_ns[k]);
         let first = (0..n).find(|&k| abs(k) >= at);
         let Some(first) = first else {
-            return Err(TRAJ_REFUSED_PAST);
+            return Err(Refusal::new(
+                TRAJ_REFUSED_PAST,
+                "end",
+                n - 1,
+                Refusal::NO_AXIS,
+                abs(n - 1) as f64 * 1e-9,
+                at as f64 * 1e-9,
+                m.time_from_start_ns[n - 1],
+            ));
         };
         let l = self.limits;
         let s = &mut self.scratch;
@@ -463,7 +693,15 @@ impl Follower {
         if abs(first) == at {
             for i in 0..6 {
                 if (m.q[first][i] - splice.q[i]).abs() > l.max_jump[i] {
-                    return Err(TRAJ_REFUSED_JUMP);
+                    return Err(Refusal::new(
+                        TRAJ_REFUSED_JUMP,
+                        "jump",
+                        first,
+                        i as u32,
+                        (m.q[first][i] - splice.q[i]).abs(),
+                        l.max_jump[i],
+                        m.time_from_start_ns[first],
+                    ));
                 }
             }
             s.q[0] = m.q[first];
@@ -488,7 +726,15 @@ impl Follower {
             let h = (s.t_ns[1] - s.t_ns[0]) as f64 * 1e-9;
             for i in 0..6 {
                 if (s.q[1][i] - s.q[0][i]).abs() > l.max_rate[i] * h {
-                    return Err(TRAJ_REFUSED_RATE);
+                    return Err(Refusal::new(
+                        TRAJ_REFUSED_RATE,
+                        "secant rate from the desired state at the splice",
+                        from.min(n - 1),
+                        i as u32,
+                        (s.q[1][i] - s.q[0][i]).abs() / h,
+                        l.max_rate[i],
+                        m.time_from_start_ns[from.min(n - 1)],
+                    ));
                 }
             }
         }

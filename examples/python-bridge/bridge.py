@@ -105,7 +105,14 @@ from omm_abi import (  # noqa: E402
     validate_robot_name,
 )
 
-import iceoryx2 as iox  # noqa: E402
+try:
+    import iceoryx2 as iox  # noqa: E402
+except ImportError as _e:
+    sys.exit(
+        f"bridge.py: this needs the Python package iceoryx2==0.9.3 ({_e}): run "
+        "`.ci/python-venv.sh` once (it creates ./.venv), then "
+        "`.venv/bin/python examples/python-bridge/bridge.py ...`"
+    )
 
 #: The iceoryx2 version the Rust side pins (Cargo.toml: iceoryx2 = "=0.9.3").
 #: Both sides must be the exact same version.

@@ -6,11 +6,14 @@ around the paper scenario's initial pose and sends them with
 ``shared/python/omm_trajectory.py`` to a controller started with
 ``--reference trajectory``::
 
+    .ci/python-venv.sh           # once: ./.venv with iceoryx2==0.9.3
     target/release/omm-plant --robot robot0 &
     target/release/omm-controller --robot robot0 --reference trajectory &
-    target/python-venv/bin/python examples/trajectory/circle.py --robot robot0
+    .venv/bin/python examples/trajectory/circle.py --robot robot0
 
-The venv comes from ``.ci/python-venv.sh`` (``iceoryx2==0.9.3``).
+It prints a line as it waits for the controller and as each message is
+accepted (each starts when the previous one's points run out, so the
+whole motion takes about 21 s).
 """
 
 import argparse
@@ -53,9 +56,15 @@ def main() -> int:
     ap.add_argument("--start-in", type=float, default=0.5)
     ap.add_argument("--points", type=int, default=200)
     a = ap.parse_args()
+    def progress(seq, n, start_s):
+        print(f"circle: message {seq}/{n} accepted (starts at trajectory time {start_s:.3f} s)",
+              flush=True)
+
+    print(f"circle: waiting for omm-controller's status on omm/{a.robot}/status "
+          "(started with --reference trajectory)", flush=True)
     try:
         with TrajectorySender(a.robot) as s:
-            t0 = s.send(circle(a.points), start_in=a.start_in)
+            t0 = s.send(circle(a.points), start_in=a.start_in, progress=progress)
     except (Refused, SendError) as e:
         print(f"circle: {e}", file=sys.stderr)
         return 1

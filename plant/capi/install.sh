@@ -28,4 +28,8 @@ install -m 0644 "$here/include/omm_bridge.h" "$here/include/omm_bridge.hpp" \
 sed -e "s|@PREFIX@|$prefix|" -e "s|@LIBDIR@|$prefix/lib|" \
   -e "s|@INCLUDEDIR@|$prefix/include|" -e "s|@VERSION@|$version|" \
   "$here/omm_bridge.pc.in" >"$dest$prefix/lib/pkgconfig/omm_bridge.pc"
+# A system prefix: refresh the loader's cache (the .pc's rpath covers the rest).
+if [ -z "$dest" ] && [ "$(id -u)" = 0 ] && command -v ldconfig >/dev/null 2>&1; then
+  ldconfig || true
+fi
 echo "installed libomm_bridge $version under $dest$prefix"

@@ -109,8 +109,12 @@
 //! `receive time − publish stamp of k`. In realtime mode a command is
 //! received at the plant's next tick, so the round trip includes the phase
 //! between the two 1 kHz clocks (up to one period). A command whose
-//! `state_seq` was never published (0, or ahead of the last published seq)
-//! is counted in `unmatched_commands`. A controller that holds across a
+//! `state_seq` was never published (ahead of the last published seq) is
+//! counted in `unmatched_commands`. `state_seq == 0` is not: it is the Hold
+//! of a controller that has read no state yet (a controller started before
+//! or with the plant publishes such Holds each period until its first
+//! state, and the command service's history hands the newest one to a
+//! plant that subscribes later), counted only in `commands_received`. A controller that holds across a
 //! bridge restart can send one such command: its Hold still names the
 //! previous bridge's last state until it has read the new bridge's first.
 //!
@@ -258,6 +262,9 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// Every mode (help texts list their names).
+    pub const ALL: [Self; 3] = [Self::Realtime, Self::Paced, Self::Lockstep];
+
     /// `realtime`, `paced` or `lockstep`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
@@ -440,8 +447,12 @@ pub enum Link {
     Repeat,
     /// A published state too old to be in the ring.
     Old,
-    /// A seq never published (0 or ahead of the last one).
+    /// A seq ahead of the last one published.
     Unmatched,
+    /// `state_seq == 0`: a controller that has read no state yet (its
+    /// start-up Holds; one may be the history sample a new subscriber
+    /// receives). Not an anomaly, not counted as unmatched.
+    NoState,
 }
 
 impl StampRing {
@@ -480,7 +491,10 @@ impl StampRing {
 
     /// Links a command for `state_seq` received at `now_ns`. Real-time safe.
     pub fn link(&mut self, state_seq: u64, now_ns: u64) -> Link {
-        if state_seq == 0 || state_seq > self.last {
+        if state_seq == 0 {
+            return Link::NoState;
+        }
+        if state_seq > self.last {
             return Link::Unmatched;
         }
         let i = (state_seq & self.mask) as usize;
@@ -812,7 +826,7 @@ impl<B: Backend> Bridge<B> {
                 self.round_trip.record(rtt);
             }
             Link::Unmatched => self.stats.unmatched_commands += 1,
-            Link::Repeat | Link::Old => {}
+            Link::Repeat | Link::Old | Link::NoState => {}
         }
         link
     }
@@ -1185,7 +1199,7 @@ mod tests {
         assert_eq!(r.link(5, 520), Link::First(20));
         assert_eq!(r.link(1, 700), Link::Old, "overwritten by seq 5");
         assert_eq!(r.link(7, 700), Link::Unmatched);
-        assert_eq!(r.link(0, 700), Link::Unmatched);
+        assert_eq!(r.link(0, 700), Link::NoState, "a start-up Hold");
     }
 
     #[test]

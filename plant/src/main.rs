@@ -12,8 +12,10 @@
 //! realtime and paced; without it the plant runs until SIGINT/SIGTERM. On
 //! exit it writes `DIR/plant/summary.json`, `DIR/plant/round_trip.hgrm` and
 //! `DIR/plant/sense_to_actuate.hgrm` and exits
-//! 0. Bad arguments or a bad scenario: one line on stderr naming the argument
-//! or field, exit status 2; a failure at start-up (IPC): exit status 1.
+//! 0. Bad arguments, a bad scenario, a `DIR/plant/` holding another run's
+//! files (without `--force`) or a robot another plant owns: one line on
+//! stderr naming the argument or field, exit status 2; a failure at
+//! start-up or at run time (IPC, I/O): exit status 1.
 
 use clap::Parser;
 use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
@@ -45,7 +47,8 @@ struct Args {
     /// `realtime` (free-run at 1 kHz), `paced` (free-run; each period waits
     /// for the answer to its state and applies it in the same period) or
     /// `lockstep` (one step per command).
-    #[arg(long, default_value = "realtime")]
+    #[arg(long, default_value = "realtime",
+          value_parser = clap::builder::PossibleValuesParser::new(Mode::ALL.map(Mode::name)))]
     mode: String,
     /// Paced: deadline inside the period for the answer to its state [µs]
     /// (later answers count as late; the last command stays in force while valid).
@@ -55,9 +58,14 @@ struct Args {
     /// (default: until SIGINT/SIGTERM).
     #[arg(long, allow_negative_numbers = true)]
     duration: Option<f64>,
-    /// Output directory: writes `DIR/plant/summary.json` and `DIR/plant/round_trip.hgrm`.
-    #[arg(long, default_value = "out/run")]
-    out: PathBuf,
+    /// Output directory: writes `DIR/plant/` (summary.json, *.hgrm,
+    /// record.mcap); refused when `DIR/plant/` holds files, unless --force
+    /// [default: a fresh out/plant/<timestamp>/, linked as out/plant/latest].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a `DIR/plant/` that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// Pin the loop to this CPU (default: no pinning).
     #[arg(long)]
     cpu: Option<usize>,
@@ -137,9 +145,6 @@ fn main() -> ExitCode {
         ));
     }
     cfg.deadline_ns = (args.deadline_us * 1000.0).round() as u64;
-    if let Err(e) = std::fs::create_dir_all(args.out.join("plant")) {
-        return usage(format!("--out: {}: {e}", args.out.display()));
-    }
 
     if let Err(e) = rt::install_stop_handler() {
         eprintln!("omm-plant: {e}");
@@ -149,12 +154,25 @@ fn main() -> ExitCode {
         Ok(b) => b,
         Err(e) => {
             eprintln!("omm-plant: {e}");
-            return ExitCode::from(1);
+            // The set-up is wrong (another plant owns the robot, a bad
+            // field): restarting will not help.
+            return ExitCode::from(match e {
+                bridge::BridgeError::Ipc(_) => 1,
+                _ => 2,
+            });
         }
+    };
+    // The run folder (omm_shared::outdir), claimed only now that the robot
+    // is ours: a refused start writes nothing, and never another run's files.
+    let out = match omm_shared::outdir::run_dir("plant", args.out.as_deref(), true)
+        .and_then(|d| omm_shared::outdir::claim_sub(&d, "plant", args.force).map(|_| d))
+    {
+        Ok(d) => d,
+        Err(e) => return usage(format!("--out: {e}")),
     };
     // The flight recorder: DIR/plant/record.ring → DIR/plant/record.mcap.
     let info = run_info(&args, &cfg, &scenario);
-    let writer = match recorder::attach(&mut bridge, &args.out.join("plant"), &info) {
+    let writer = match recorder::attach(&mut bridge, &out.join("plant"), &info) {
         Ok(w) => w,
         Err(e) => {
             eprintln!("omm-plant: {e}");
@@ -179,13 +197,15 @@ fn main() -> ExitCode {
         omm_plant::PLANT_READY_MARK,
         report.one_line()
     );
+    let watch = controller_watch(&args.robot);
     let result = bridge.run(&rt::stop_requested);
+    watch.stop();
     // Leave SCHED_FIFO before writing files.
     rt::set_normal_priority();
-    if let Err(e) = recorder::finish(writer, &args.out) {
+    if let Err(e) = recorder::finish(writer, &out) {
         eprintln!("omm-plant: {e}");
     }
-    match bridge::write_outputs(&args.out, &result) {
+    match bridge::write_outputs(&out, &result) {
         Ok(paths) => {
             let s = &result.stats;
             eprintln!(
@@ -233,4 +253,77 @@ fn run_info(args: &Args, cfg: &BridgeConfig, scenario: &Scenario) -> RunInfo {
             scen_toml.into_bytes(),
         )],
     }
+}
+
+/// How long without a command before the plant says its controller is gone.
+const CONTROLLER_GONE: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// The thread that says on stderr when the controller appears, and when it
+/// stops sending commands (it ended, was killed or hangs): the loop itself
+/// never prints. Its own iceoryx2 node and command subscriber; polls every 20 ms.
+struct ControllerWatch {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    handle: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ControllerWatch {
+    fn stop(mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(h) = self.handle.take() {
+            let _ = h.join();
+        }
+    }
+}
+
+fn controller_watch(robot: &str) -> ControllerWatch {
+    use omm_shared::abi::{command_service, qos, Command};
+    use omm_shared::ipc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let stop = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = std::sync::Arc::clone(&stop);
+    let robot = robot.to_string();
+    let handle = std::thread::Builder::new()
+        .name("omm-plant-watch".into())
+        .spawn(move || {
+            let Ok(cfg) = ipc::config() else { return };
+            let Ok(node) = ipc::create_node("omm-plant-watch", &cfg) else {
+                return;
+            };
+            let Ok(ch) = ipc::Channel::<Command>::open(
+                &node,
+                &command_service(&robot),
+                qos::COMMAND_MAX_PUBLISHERS,
+            ) else {
+                return;
+            };
+            let Ok(rx) = ch.receiver() else { return };
+            let mut last: Option<(std::time::Instant, u64)> = None;
+            let mut present = false;
+            while !flag.load(Ordering::Relaxed) && !rt::stop_requested() {
+                if let Some(c) = rx.newest() {
+                    if last.is_none_or(|(_, seq)| seq != c.seq) {
+                        last = Some((std::time::Instant::now(), c.seq));
+                        if !present {
+                            present = true;
+                            eprintln!("omm-plant: controller present: commands arriving (seq {})", c.seq);
+                        }
+                    }
+                }
+                if present && last.is_some_and(|(t, _)| t.elapsed() > CONTROLLER_GONE) {
+                    present = false;
+                    eprintln!(
+                        "omm-plant: the controller stopped sending commands {} ms ago (it ended, \
+                         was killed or hangs); the last command expires at its valid_until_ns, \
+                         then the robot is in its safe state",
+                        CONTROLLER_GONE.as_millis()
+                    );
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            drop(rx);
+            drop(ch);
+            drop(node);
+        })
+        .ok();
+    ControllerWatch { stop, handle }
 }

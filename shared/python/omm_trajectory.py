@@ -142,8 +142,14 @@ def parse_csv(text: str, origin: str):
 
 
 def _iox():
-    import iceoryx2 as iox  # imported here so parse_csv works without it
-
+    try:
+        import iceoryx2 as iox  # imported here so parse_csv works without it
+    except ImportError as e:
+        raise SendError(
+            f"this needs the Python package iceoryx2==0.9.3 ({e}): run "
+            "`.ci/python-venv.sh` once (it creates ./.venv), then run the script "
+            "with `.venv/bin/python`"
+        ) from None
     return iox
 
 
@@ -266,10 +272,12 @@ class TrajectorySender:
                 return None
             time.sleep(0.002)
 
-    def send(self, points, start_in: float = 0.5):
+    def send(self, points, start_in: float = 0.5, progress=None):
         """Sends ``points`` starting ``start_in`` seconds after the
         controller's trajectory time; returns the trajectory time [ns] of
-        ``t = 0``. Raises :class:`Refused` or :class:`SendError`."""
+        ``t = 0``. Raises :class:`Refused` or :class:`SendError`.
+        ``progress(seq, n_messages, start_s)``, when given, is called as each
+        message is accepted."""
         if not points:
             raise ValueError("no points")
         parts = chunks(len(points))
@@ -317,6 +325,8 @@ class TrajectorySender:
                     raise Refused(seq, st.traj_last_refusal)
                 if st.traj_accepted > acc0 and st.traj_last_accepted_seq == seq:
                     break
+            if progress is not None:
+                progress(seq, len(parts), start * 1e-9)
         return t0
 
 

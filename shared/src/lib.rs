@@ -6,14 +6,17 @@
 pub mod abi;
 pub mod alloc_count;
 pub mod dynamics;
+pub mod health;
 pub mod ipc;
 pub mod kinematics;
 pub mod latency;
 pub mod linalg;
+pub mod outdir;
 pub mod params;
 pub mod record;
 pub mod rt;
 pub mod scenario;
+pub mod strict;
 pub mod trajlog;
 
 pub use dynamics::{Model, ModelData};

@@ -227,13 +227,82 @@ impl Disturbance {
 
 /// Robot parameters in a scenario: a preset name (`"nominal"`, `"actual"`)
 /// or a full table.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum ParamsSpec {
     /// `"nominal"` (TABLE I NV) or `"actual"` (TABLE I AV).
     Preset(String),
     /// A full parameter table.
     Table(Box<RobotParams>),
+}
+
+/// Words for a TOML value's kind in errors (never a Rust type).
+fn toml_kind(v: &toml::Value) -> &'static str {
+    match v {
+        toml::Value::String(_) => "a string",
+        toml::Value::Integer(_) | toml::Value::Float(_) => "a number",
+        toml::Value::Boolean(_) => "true/false",
+        toml::Value::Datetime(_) => "a date",
+        toml::Value::Array(_) => "an array",
+        toml::Value::Table(_) => "a table",
+    }
+}
+
+impl<'de> Deserialize<'de> for ParamsSpec {
+    /// A preset name or a full table; errors in words (no Rust type).
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        match toml::Value::deserialize(d)? {
+            toml::Value::String(s) => Ok(Self::Preset(s)),
+            v @ toml::Value::Table(_) => v
+                .try_into::<RobotParams>()
+                .map(|p| Self::Table(Box::new(p)))
+                .map_err(|e| D::Error::custom(crate::strict::humanize(&e.to_string()))),
+            other => Err(D::Error::custom(format!(
+                "must be \"nominal\", \"actual\" or a table of every robot parameter, found {}",
+                toml_kind(&other)
+            ))),
+        }
+    }
+}
+
+impl<'de> Deserialize<'de> for GainSpec {
+    /// A number, a list of numbers or a list of rows; errors in words.
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        use serde::de::Error;
+        let num = |v: &toml::Value| match v {
+            toml::Value::Float(x) => Some(*x),
+            toml::Value::Integer(i) => Some(*i as f64),
+            _ => None,
+        };
+        let v = toml::Value::deserialize(d)?;
+        if let Some(k) = num(&v) {
+            return Ok(Self::Scalar(k));
+        }
+        if let toml::Value::Array(a) = &v {
+            if let Some(diag) = a.iter().map(num).collect::<Option<Vec<f64>>>() {
+                return Ok(Self::Diagonal(diag));
+            }
+            let rows = a
+                .iter()
+                .map(|r| match r {
+                    toml::Value::Array(r) => r.iter().map(num).collect::<Option<Vec<f64>>>(),
+                    _ => None,
+                })
+                .collect::<Option<Vec<Vec<f64>>>>();
+            if let Some(rows) = rows {
+                return Ok(Self::Full(rows));
+            }
+        }
+        let found = match &v {
+            toml::Value::String(s) => format!("the string \"{s}\""),
+            other => toml_kind(other).to_string(),
+        };
+        Err(D::Error::custom(format!(
+            "must be a number k (the gain k·I), a list [k1, …, kn] (the diagonal) or a \
+             matrix [[…], …] of numbers, found {found}"
+        )))
+    }
 }
 
 impl ParamsSpec {
@@ -267,7 +336,7 @@ impl ParamsSpec {
 
 /// A gain matrix in a config file: a scalar `k` (= `k·I`), a diagonal
 /// `[k1, …, kn]`, or a full `n×n` matrix `[[…], …]`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum GainSpec {
     /// `k·I`.
@@ -487,6 +556,19 @@ impl ControllerKind {
             Self::Ctc => "ctc",
             Self::Tde => "tde",
         }
+    }
+
+    /// Every kind's name, sorted, joined by `sep` (`"ahc|ctc|tde"` for
+    /// `"|"`): the one list help texts and errors print.
+    pub fn names_with(sep: &str) -> String {
+        let mut v: Vec<&str> = Self::ALL.iter().map(Self::name).collect();
+        v.sort_unstable();
+        v.join(sep)
+    }
+
+    /// [`ControllerKind::names_with`] `", "`: `"ahc, ctc, tde"`.
+    pub fn names() -> String {
+        Self::names_with(", ")
     }
 
     /// Parses `ahc` / `ctc` / `tde`.
@@ -864,9 +946,44 @@ impl Scenario {
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
+    ///
+    /// Every field must be written unless the file says `defaults = true`
+    /// ([`crate::strict`]: the check walks the serialised
+    /// [`Scenario::paper`], so every field of the structure is covered).
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let s: Self = toml::from_str(text)
-            .map_err(|e| ScenarioError::new(origin, "", e.to_string().trim().replace('\n', " ")))?;
+        Self::parse(text, origin, true)
+    }
+
+    /// [`Scenario::from_toml_str`] as if the text said `defaults = true`:
+    /// for a scenario written by omm itself (a record's metadata, written
+    /// complete by the omm of its day), whose newer fields take their defaults.
+    pub fn from_recorded_toml(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        Self::parse(text, origin, false)
+    }
+
+    fn parse(text: &str, origin: &str, strict: bool) -> Result<Self, ScenarioError> {
+        let parse_err = |e: &dyn fmt::Display| {
+            ScenarioError::new(origin, "", crate::strict::humanize(&e.to_string()))
+        };
+        let mut table: toml::Table = text.parse().map_err(|e| parse_err(&e))?;
+        let defaults = crate::strict::take_defaults(&mut table)
+            .map_err(|m| ScenarioError::new(origin, crate::strict::DEFAULTS_KEY, m))?;
+        if strict && !defaults {
+            let reference = toml::Table::try_from(Self::paper()).map_err(|e| parse_err(&e))?;
+            if let Some(m) = crate::strict::first_missing(&table, &reference, &[]) {
+                return Err(ScenarioError::new(origin, &m.path, m.to_string()));
+            }
+        }
+        let text = crate::strict::without_defaults_line(text);
+        let s: Self = toml::from_str(&text).map_err(|e| {
+            // A field without a default, left out of a `defaults = true`
+            // file: named by its path, not by the file's first line.
+            let reference = toml::Table::try_from(Self::paper()).ok();
+            match crate::strict::missing_without_default(&e.to_string(), &table, reference.as_ref()) {
+                Some(m) => ScenarioError::new(origin, &m.path, m.to_string()),
+                None => parse_err(&e),
+            }
+        })?;
         s.validate().map_err(|e| e.with_origin(origin))?;
         Ok(s)
     }
@@ -1239,7 +1356,9 @@ mod tests {
         assert_eq!(s.plant.coulomb, CoulombScheme::Events);
         let without = base.replace("coulomb = \"events\"", "");
         assert_ne!(without, base, "config/paper.toml names the scheme");
-        let s = Scenario::from_toml_str(&without, "x").unwrap();
+        let e = Scenario::from_toml_str(&without, "x").unwrap_err();
+        assert_eq!(e.field, "plant.coulomb", "{e}");
+        let s = Scenario::from_toml_str(&format!("defaults = true\n{without}"), "x").unwrap();
         assert_eq!(s.plant.coulomb, CoulombScheme::Events);
         let fixed = base.replace("coulomb = \"events\"", "coulomb = \"fixed_step\"");
         let s = Scenario::from_toml_str(&fixed, "x").unwrap();
@@ -1335,6 +1454,92 @@ mod tests {
 #[cfg(test)]
 mod file_tests {
     use super::*;
+
+    fn paper_table() -> toml::Table {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/paper.toml");
+        std::fs::read_to_string(path).unwrap().parse().unwrap()
+    }
+
+    /// Every dotted path of a table's leaves and sub-tables.
+    fn paths(t: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+        for (k, v) in t {
+            let p = if prefix.is_empty() {
+                k.clone()
+            } else {
+                format!("{prefix}.{k}")
+            };
+            out.push(p.clone());
+            if let toml::Value::Table(sub) = v {
+                paths(sub, &p, out);
+            }
+        }
+    }
+
+    fn remove(t: &mut toml::Table, path: &str) {
+        let (head, last) = path.rsplit_once('.').unwrap_or(("", path));
+        let mut cur = t;
+        for k in head.split('.').filter(|k| !k.is_empty()) {
+            cur = cur.get_mut(k).unwrap().as_table_mut().unwrap();
+        }
+        cur.remove(last).unwrap();
+    }
+
+    #[test]
+    fn every_field_removed_from_the_paper_scenario_is_named() {
+        let full = paper_table();
+        let mut all = Vec::new();
+        paths(&full, "", &mut all);
+        assert!(all.len() > 60, "{} fields", all.len());
+        for p in &all {
+            let mut t = full.clone();
+            remove(&mut t, p);
+            let text = toml::to_string(&t).unwrap();
+            let e = Scenario::from_toml_str(&text, "cut.toml").unwrap_err();
+            assert_eq!(&e.field, p, "{e}");
+            let msg = e.to_string();
+            assert!(
+                msg.starts_with(&format!("cut.toml: {p} is missing: expected ")),
+                "{msg}"
+            );
+            // With `defaults = true` the same file loads, or (a field
+            // without a default) the error still names the field.
+            match Scenario::from_toml_str(&format!("defaults = true\n{text}"), "cut.toml") {
+                Ok(_) => {}
+                Err(e) => assert!(
+                    e.field == *p || e.field.starts_with(&format!("{p}.")),
+                    "{p}: {e}"
+                ),
+            }
+        }
+    }
+
+    #[test]
+    fn a_missing_name_is_named_and_bad_values_name_no_rust_type() {
+        let mut t = paper_table();
+        t.remove("name");
+        let text = format!("# a comment on line 1\n{}", toml::to_string(&t).unwrap());
+        let e = Scenario::from_toml_str(&text, "s.toml").unwrap_err().to_string();
+        assert!(
+            e.starts_with("s.toml: name is missing: expected a string, e.g. `name = \"paper\"`"),
+            "{e}"
+        );
+        assert!(!e.contains("line 1"), "{e}");
+        let full = toml::to_string(&paper_table()).unwrap();
+        for (from, to, field) in [
+            ("kp1 = 5.0", "kp1 = \"five\"", "kp1"),
+            ("period_s = 0.001", "period_s = \"fast\"", "period_s"),
+            ("nodes = 7", "nodes = 7.5", "nodes"),
+            ("params = \"actual\"", "params = 3", "params"),
+        ] {
+            let bad = full.replacen(from, to, 1);
+            assert_ne!(bad, full, "{from}");
+            let e = Scenario::from_toml_str(&bad, "s.toml").unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("s.toml"), "{e}");
+            for rust in ["GainSpec", "ParamsSpec", "untagged", "enum", "f64", "usize", "struct"] {
+                assert!(!e.contains(rust), "names a Rust type ({rust}): {e}");
+            }
+        }
+    }
 
     #[test]
     fn config_realistic_toml_loads_and_keeps_the_paper_ideal_sensors_elsewhere() {

@@ -272,21 +272,40 @@ fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
 /// loop) and the C++ bridge (its own cycle on the port) each drive a paced
 /// controller: states answered by their own commands, applied in Run, no
 /// command for a state never published, no controller fault.
+///
+/// Both start orders, each made certain rather than left to the scheduler:
+/// the C bridge joins a controller that is already holding (what a slow
+/// first start of a freshly built bridge produced, issue 25: the
+/// controller's start-up Holds name state 0, and the command service's
+/// history hands the newest to the bridge, which once counted it as
+/// unmatched); the controller joins a C++ bridge already publishing.
 #[test]
 fn c_and_cpp_bridges_drive_a_paced_controller() {
     let (c_exe, cpp_exe) = c_bridge_examples();
-    for (tag, exe) in [("cpaced", c_exe), ("cpppaced", cpp_exe)] {
+    for (tag, exe, controller_first) in [("cpaced", c_exe, true), ("cpppaced", cpp_exe, false)] {
         let iso = Isolation::new(tag);
         let dir = temp_dir(&format!("paced-{}", iso.robot));
         let mon = Monitor::new(&iso);
         let out_b = dir.join("bridge");
-        let mut p = Process::new(&exe);
-        p.args(["--robot", &iso.robot, "--mode", "paced", "--out"])
-            .arg(&out_b)
-            .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
-        let mut b = Spawned::start(tag, p, dir.join("bridge.log"));
         let out_c = dir.join("ctl");
-        let mut c = controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]);
+        let start_bridge = || {
+            let mut p = Process::new(&exe);
+            p.args(["--robot", &iso.robot, "--mode", "paced", "--out"])
+                .arg(&out_b)
+                .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+            Spawned::start(tag, p, dir.join("bridge.log"))
+        };
+        let (mut b, mut c) = if controller_first {
+            let c = controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]);
+            mon.until_command("(a start-up Hold before any state)", |c| {
+                (c.mode == MODE_HOLD && c.state_seq == 0).then_some(())
+            });
+            (start_bridge(), c)
+        } else {
+            let b = start_bridge();
+            mon.until_state("from the bridge", |_| Some(()));
+            (b, controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]))
+        };
         let mut runs = 0;
         mon.until_command("(1000 Run commands)", |c| {
             runs += u64::from(c.mode == MODE_RUN);

@@ -305,7 +305,7 @@ fn a_second_controller_for_the_same_robot_is_refused() {
     let mut second = controller(&iso, "realtime", &out2, &[]);
     let st = second.wait(SOON);
     let text = second.output();
-    assert_eq!(exit_code(st), Some(3), "{st:?}\n{text}");
+    assert_eq!(exit_code(st), Some(2), "{st:?}\n{text}");
     assert!(
         text.contains(&format!("another controller owns robot {}", iso.robot)),
         "{text}"

@@ -225,7 +225,7 @@ fn paced_plant_killed_means_hold_then_rearm_and_duplicates_are_refused() {
     // A second controller and a second plant are refused, as in the other modes.
     let mut dup_c = spawn(&iso, "omm-controller", "paced", &out, &[]);
     let dcs = dup_c.wait(SOON);
-    assert_eq!(dcs.code(), Some(3), "{}", dup_c.output());
+    assert_eq!(dcs.code(), Some(2), "{}", dup_c.output());
     assert!(dup_c.output().contains("another controller"));
     let mut dup_p = spawn(&iso, "omm-plant", "paced", &out, &[]);
     let dps = dup_p.wait(SOON);

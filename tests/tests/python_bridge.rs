@@ -163,8 +163,8 @@ fn python_bridge_exchange_hold_and_resume_with_the_controller() {
     let st = c_dup.wait(SOON);
     assert_eq!(
         st.code(),
-        Some(3),
-        "a second controller must be refused (exit 3); output:\n{}",
+        Some(2),
+        "a second controller must be refused (exit 2: the set-up); output:\n{}",
         c_dup.output()
     );
     assert!(

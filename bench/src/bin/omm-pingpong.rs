@@ -59,9 +59,14 @@ struct Args {
     /// Measurement time [s] (wall clock).
     #[arg(long, default_value_t = 10.0)]
     duration: f64,
-    /// Output directory: writes `DIR/pingpong/summary.json` and `DIR/pingpong/round_trip.hgrm`.
-    #[arg(long, default_value = "out/pingpong")]
-    out: PathBuf,
+    /// Output directory: writes `DIR/pingpong/summary.json` and
+    /// `DIR/pingpong/round_trip.hgrm`; refused when `DIR/pingpong/` holds
+    /// files unless --force [default: a fresh out/pingpong/<UTC timestamp>/].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a `DIR/pingpong/` that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// Robot name in the service names `omm/<robot>/…` (must not be a running robot).
     #[arg(long, default_value = "pingpong")]
     robot: String,
@@ -258,8 +263,9 @@ fn ping(args: &Args) -> Result<(), String> {
     } else {
         0
     });
-    let dir = args.out.join("pingpong");
-    std::fs::create_dir_all(&dir).map_err(|e| format!("--out: {}: {e}", dir.display()))?;
+    let dir = omm_shared::outdir::run_dir("pingpong", args.out.as_deref(), true)
+        .and_then(|d| omm_shared::outdir::claim_sub(&d, "pingpong", args.force))
+        .map_err(|e| format!("--out: {e}"))?;
 
     let (_node, state, command) = open_services("omm-pingpong-ping", &args.robot)?;
     let tx: Sender<PlantState> = state.sender().map_err(|e| e.to_string())?;

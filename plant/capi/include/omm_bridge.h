@@ -126,8 +126,11 @@ typedef struct omm_bridge_config {
     uint32_t lock_memory;
     /** 1 (default): SIGINT/SIGTERM stop the run; 0: leave the signals alone. */
     uint32_t handle_signals;
-    /** NULL (default): no files; else DIR/plant/summary.json and
-     *  DIR/plant/round_trip.hgrm are written at the end. */
+    /** NULL (default): no files. Else, under DIR/plant/: record.ring (the
+     *  flight recorder's ring, written while running; the runtime API
+     *  only), record.mcap (the flight record, appended while running; the
+     *  runtime API only), and at the end summary.json, round_trip.hgrm and
+     *  sense_to_actuate.hgrm. */
     const char *out_dir;
 } omm_bridge_config;
 
@@ -203,7 +206,8 @@ typedef struct omm_bridge_stats {
     uint64_t commands_received;
     /** Published states that got a command. */
     uint64_t states_answered;
-    /** Commands for a state never published (must stay 0). */
+    /** Commands for a state never published, ahead of the last one (must
+     *  stay 0; a controller's start-up Holds, state_seq 0, are not counted). */
     uint64_t unmatched_commands;
     /** Commands for older states, discarded while waiting. */
     uint64_t discarded_commands;
@@ -246,8 +250,9 @@ typedef struct omm_bridge_port omm_bridge_port;
 /** The API version of the library (compare with OMM_BRIDGE_API_VERSION). */
 uint32_t omm_bridge_api_version(void);
 
-/** The message of the last failing call on the calling thread ("" if none);
- *  valid until the next failing call on this thread. */
+/** The message of the last failing call on the calling thread; "" when
+ *  none, or when a later call on this thread succeeded (every call sets or
+ *  clears it). Valid until the next call on this thread: copy it to keep it. */
 const char *omm_bridge_last_error(void);
 
 /** A static name of a status code ("OMM_BRIDGE_OK", ...; "unknown"). */

@@ -104,14 +104,31 @@ impl From<omm_shared::ipc::IpcError> for Error {
 }
 
 thread_local! {
-    static LAST_ERROR: RefCell<CString> = RefCell::new(CString::default());
+    /// The last error, NUL-terminated; empty = none. A `Vec` so that a
+    /// successful call clears it without allocating (`clear` keeps the
+    /// capacity).
+    static LAST_ERROR: RefCell<Vec<u8>> = const { RefCell::new(Vec::new()) };
 }
 
 /// Stores `message` as this thread's last error (not real-time safe: it
 /// allocates; only failing calls set it).
 pub fn set_last_error(message: &str) {
-    let c = CString::new(message.replace('\0', " ")).unwrap_or_default();
-    let _ = LAST_ERROR.try_with(|e| *e.borrow_mut() = c);
+    let _ = LAST_ERROR.try_with(|e| {
+        let mut v = e.borrow_mut();
+        v.clear();
+        v.extend(message.bytes().map(|b| if b == 0 { b' ' } else { b }));
+        v.push(0);
+    });
+}
+
+/// Clears this thread's last error (a call succeeded). Real-time safe: no
+/// allocation, no lock.
+pub fn clear_last_error() {
+    let _ = LAST_ERROR.try_with(|e| {
+        if let Ok(mut v) = e.try_borrow_mut() {
+            v.clear();
+        }
+    });
 }
 
 /// Runs `f` behind the FFI boundary: a returned [`Error`] becomes its code
@@ -119,7 +136,10 @@ pub fn set_last_error(message: &str) {
 /// [`OMM_BRIDGE_ERR_PANIC`]; success returns `f`'s code.
 pub fn guard(f: impl FnOnce() -> Result<c_int, Error>) -> c_int {
     match catch_unwind(AssertUnwindSafe(f)) {
-        Ok(Ok(code)) => code,
+        Ok(Ok(code)) => {
+            clear_last_error();
+            code
+        }
         Ok(Err(e)) => {
             set_last_error(&e.message);
             e.code
@@ -153,13 +173,20 @@ pub unsafe fn c_str<'a>(p: *const c_char, field: &str) -> Result<Option<&'a str>
         .map_err(|_| Error::config(format!("{field}: not valid UTF-8")))
 }
 
-/// The message of the last failing call on the calling thread ("" when
-/// none). The pointer stays valid until the next failing call on this
-/// thread; copy it to keep it.
+/// The message of the last failing call on the calling thread; "" when
+/// none or when a later call on this thread succeeded. The pointer stays
+/// valid until the next call on this thread; copy it to keep it.
 #[no_mangle]
 pub extern "C" fn omm_bridge_last_error() -> *const c_char {
     LAST_ERROR
-        .try_with(|e| e.borrow().as_ptr())
+        .try_with(|e| {
+            let v = e.borrow();
+            if v.is_empty() {
+                c"".as_ptr()
+            } else {
+                v.as_ptr().cast::<c_char>()
+            }
+        })
         .unwrap_or(c"".as_ptr())
 }
 

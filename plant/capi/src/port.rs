@@ -190,7 +190,7 @@ impl Port {
                 self.round_trip.record(rtt);
             }
             Link::Unmatched => self.stats.unmatched_commands += 1,
-            Link::Repeat | Link::Old => {}
+            Link::Repeat | Link::Old | Link::NoState => {}
         }
     }
 
