@@ -397,6 +397,22 @@ fn print_summary(s: &Value, dir: &Path) {
     println!("wrote {}", dir.join("summary.json").display());
 }
 
+/// The plant's safe-state periods (a Hold, no or a stale command) from its
+/// flight record, as time spans for the plots; none when it has no record.
+fn safe_state_spans(dir: &Path, period_s: f64) -> Vec<omm_bench::report::Span> {
+    let Ok(rec) = omm_plant::recorder::summarize(&dir.join("plant").join("record.mcap")) else {
+        return Vec::new();
+    };
+    rec.safe_state_periods
+        .iter()
+        .map(|p| omm_bench::report::Span {
+            // State seq k is the state at t = (k − 1)·period.
+            t: (p[0].saturating_sub(1) as f64 * period_s, p[1] as f64 * period_s),
+            label: "plant in the safe state (Hold, no or stale command)".into(),
+        })
+        .collect()
+}
+
 /// `(plant cpu, controller cpu)` on a machine with `cpus` CPUs. The
 /// controller takes the last CPU. Realtime: the plant takes the first, so
 /// the two 1 kHz loops never compete. Lockstep and paced: the plant shares
@@ -594,7 +610,13 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let csv = dir.join("controller").join("trajectory.csv");
     let plots = match omm_shared::trajlog::read_csv(&csv) {
         Ok(rows) => {
-            omm_bench::report::error_plots(dir, &[(kind.name(), &rows)]).unwrap_or_else(|e| {
+            omm_bench::report::error_plots(
+                dir,
+                &[(kind.name(), &rows)],
+                scenario.settle_s,
+                &safe_state_spans(dir, scenario.period_s),
+            )
+            .unwrap_or_else(|e| {
                 eprintln!("omm run: plots not drawn: {e}");
                 Vec::new()
             })

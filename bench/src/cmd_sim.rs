@@ -136,7 +136,9 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     )
     .map_err(|e| CliError::arg("--out", format!("{}: {e}", path.display())))?;
     let runs: Vec<(&str, &[Row])> = all_rows.iter().map(|(n, r)| (*n, r.as_slice())).collect();
-    let plots = omm_bench::report::error_plots(&out, &runs).map_err(CliError::msg)?;
+    // An in-process simulation has no Hold or safe-state events to mark.
+    let plots = omm_bench::report::error_plots(&out, &runs, scenario.settle_s, &[])
+        .map_err(CliError::msg)?;
 
     println!(
         "omm sim: scenario '{}', {duration} s simulated per controller",

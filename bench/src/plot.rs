@@ -318,6 +318,147 @@ pub fn line_plot(
     Ok(())
 }
 
+/// A span of time marked on an error plot (a Hold, the safe state, a fault).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Span {
+    /// Start and end [s].
+    pub t: (f64, f64),
+    /// Legend text (the first span of each label is named).
+    pub label: String,
+}
+
+/// The tracking-error plot: two panels.
+///
+/// * Top: the error against time, linear, with the start-up transient; a
+///   dashed vertical line at `settle_s`.
+/// * Bottom: `|error|` from `settle_s` on, on a log axis, so the
+///   steady-state error (1e-2 rad and below) is visible beside a transient
+///   of tens of rad.
+///
+/// Both mark `events` as shaded spans (Hold / safe state), so a spike can be
+/// told from a stall.
+pub fn error_plot(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    curves: &[Curve],
+    settle_s: f64,
+    events: &[Span],
+) -> Result<(), String> {
+    let err = |e: &dyn std::fmt::Display| format!("{}: {e}", path.display());
+    let root = BitMapBackend::new(path, (SIZE.0, SIZE.1 * 3 / 2)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(&e))?;
+    let root = root
+        .titled(title, ("sans-serif", 26))
+        .map_err(|e| err(&e))?;
+    let (top, bottom) = root.split_vertically(SIZE.1 * 3 / 4);
+    let (x0, x1, y0, y1) = linear_bounds(curves);
+    let event_color = RGBColor(255, 170, 170);
+    // Top: everything, linear.
+    {
+        let mut chart = ChartBuilder::on(&top)
+            .caption("error q_d − q (the whole run)", ("sans-serif", 20))
+            .margin(20)
+            .margin_right(60)
+            .x_label_area_size(50)
+            .y_label_area_size(95)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc(y_label)
+            .label_style(("sans-serif", 18))
+            .axis_desc_style(("sans-serif", 19))
+            .draw()
+            .map_err(|e| err(&e))?;
+        let mut named = Vec::new();
+        for e in events {
+            let first = !named.contains(&e.label);
+            let s = chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(e.t.0.max(x0), y0), (e.t.1.max(e.t.0 + 1e-3).min(x1), y1)],
+                    event_color.mix(0.5).filled(),
+                )))
+                .map_err(|x| err(&x))?;
+            if first {
+                named.push(e.label.clone());
+                s.label(e.label.clone()).legend(move |(x, y)| {
+                    Rectangle::new([(x, y - 6), (x + 20, y + 6)], event_color.filled())
+                });
+            }
+        }
+        if settle_s > x0 && settle_s < x1 {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    [(settle_s, y0), (settle_s, y1)],
+                    8,
+                    6,
+                    BLACK.stroke_width(2),
+                ))
+                .map_err(|x| err(&x))?
+                .label(format!("settle_s = {settle_s} s: statistics from here"))
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
+        draw_curves!(chart, curves, err, false);
+        draw_legend(&mut chart).map_err(|e| err(&e))?;
+    }
+    // Bottom: |error| after settle_s, log.
+    {
+        let after: Vec<Curve> = curves
+            .iter()
+            .map(|c| {
+                let mut c2 = c.clone();
+                c2.points = c
+                    .points
+                    .iter()
+                    .filter(|(t, _)| *t >= settle_s)
+                    .map(|&(t, e)| (t, e.abs().max(1e-12)))
+                    .collect();
+                c2.label = format!("|{}|", c.label);
+                c2
+            })
+            .collect();
+        let (lo, hi) = y_range(&after);
+        let xs = settle_s.max(x0).min(x1);
+        let mut chart = ChartBuilder::on(&bottom)
+            .caption(
+                format!("|error| after settle_s = {settle_s} s (log): the steady state"),
+                ("sans-serif", 20),
+            )
+            .margin(20)
+            .margin_right(60)
+            .x_label_area_size(50)
+            .y_label_area_size(95)
+            .build_cartesian_2d(xs..x1.max(xs + 1e-3), (lo..hi).log_scale())
+            .map_err(|e| err(&e))?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc(format!("|{y_label}|"))
+            .label_style(("sans-serif", 18))
+            .axis_desc_style(("sans-serif", 19))
+            .y_label_formatter(&|v| format!("{v:.0e}"))
+            .draw()
+            .map_err(|e| err(&e))?;
+        for e in events.iter().filter(|e| e.t.1 >= xs) {
+            chart
+                .draw_series(std::iter::once(Rectangle::new(
+                    [(e.t.0.max(xs), lo), (e.t.1.max(e.t.0 + 1e-3).min(x1), hi)],
+                    event_color.mix(0.5).filled(),
+                )))
+                .map_err(|x| err(&x))?;
+        }
+        for c in &after {
+            chart
+                .draw_series(LineSeries::new(c.points.iter().copied(), c.color.stroke_width(2)))
+                .map_err(|x| err(&x))?;
+        }
+    }
+    root.present().map_err(|e| err(&e))?;
+    Ok(())
+}
+
 /// Latency [µs, log] against percentile (HdrHistogram's 1/(1−p) axis).
 /// Curve points are `(1/(1−p), µs)` (see `hist::percentile_curve`).
 pub fn percentile_plot(path: &Path, title: &str, curves: &[Curve]) -> Result<(), String> {

@@ -1,7 +1,8 @@
 //! Outputs shared by `omm sim` and `omm run`: the trajectory CSV, the
 //! tracking-error plots (Figs. 5–8) and the summary table.
 
-use crate::plot::{line_plot, Curve, COLORS};
+pub use crate::plot::Span;
+use crate::plot::{error_plot, Curve, COLORS};
 use crate::simrun::{Row, Tracking};
 use std::fmt::Write as _;
 use std::path::Path;
@@ -19,8 +20,16 @@ pub fn tracking_json(t: &Tracking) -> serde_json::Value {
 }
 
 /// Figs. 5–8: platform errors of the first run (`platform_errors.png`) and
-/// each arm joint's error with all runs overlaid (`th1_error.png`, …).
-pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, String> {
+/// each arm joint's error with all runs overlaid (`th1_error.png`, …), each
+/// in two panels ([`error_plot`]): the whole run with `settle_s` marked, and
+/// `|error|` after `settle_s` on a log axis; `events` (Hold, safe state)
+/// shaded in both.
+pub fn error_plots(
+    dir: &Path,
+    runs: &[(&str, &[Row])],
+    settle_s: f64,
+    events: &[Span],
+) -> Result<Vec<String>, String> {
     let mut written = Vec::new();
     let Some((first_name, first_rows)) = runs.first() else {
         return Ok(written);
@@ -33,12 +42,13 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
         .map(|i| Curve::line(labels[i], pts(first_rows, i), COLORS[i]))
         .collect();
     let path = dir.join("platform_errors.png");
-    line_plot(
+    error_plot(
         &path,
         &format!("Platform pose errors ({})", first_name.to_uppercase()),
-        "t [s]",
         "error [m, rad]",
         &platform,
+        settle_s,
+        events,
     )?;
     written.push(path.display().to_string());
     for j in 0..3 {
@@ -50,12 +60,13 @@ pub fn error_plots(dir: &Path, runs: &[(&str, &[Row])]) -> Result<Vec<String>, S
             })
             .collect();
         let path = dir.join(format!("th{}_error.png", j + 1));
-        line_plot(
+        error_plot(
             &path,
             &format!("Position error of θ{}", j + 1),
-            "t [s]",
             &format!("e_θ{} [rad]", j + 1),
             &joint,
+            settle_s,
+            events,
         )?;
         written.push(path.display().to_string());
     }

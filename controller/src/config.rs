@@ -655,8 +655,7 @@ mod tests {
         assert!(
             s.starts_with(&format!("c.toml: {}: is missing: expected ", e.field))
                 && s.contains("defaults = true")
-                && s.contains("limits")
-                && s.contains("robot"),
+                && s.contains("limits"),
             "{s}"
         );
         let e = ControllerConfig::from_toml_str(

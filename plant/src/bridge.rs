@@ -84,7 +84,11 @@
 //!   first state, and whenever the command service has no publisher (the
 //!   controller left), the plant pauses — simulated time stands still,
 //!   nothing is counted — and re-publishes its current state when a
-//!   controller (re)appears.
+//!   controller (re)appears. A controller that vanishes after a `Run`
+//!   (killed, its node cleaned up by another process) does not skip the
+//!   timeout: the step at its end is taken in the safe state (zeros
+//!   written, a lockstep timeout counted) before the pause, so the drives
+//!   never keep a `Run` set-point while nobody controls them.
 //! * [`Mode::Paced`]: free-runs on absolute deadlines like realtime, and
 //!   acts on the state of the same period: sense → controller → actuate
 //!   inside one period, as a motor-driver bus cycle does. A period whose
@@ -1047,6 +1051,20 @@ impl<B: Backend> Bridge<B> {
                 self.stats.discarded_commands += 1;
             }
             if !self.controller_present() {
+                if self.peer_running {
+                    // The controller vanished after a Run (kill -9, its
+                    // node already cleaned up): its last set-point must not
+                    // stay in force while the plant pauses. The timeout runs
+                    // on; at its end the step is taken in the safe state
+                    // (zeros written), then the plant pauses for a peer.
+                    let now = monotonic_ns();
+                    if now >= deadline {
+                        return Ok(None);
+                    }
+                    let slice = (deadline - now).min(WAIT_SLICE_NS);
+                    self.cmd_rx.wait(Duration::from_nanos(slice));
+                    continue;
+                }
                 if !self.wait_for_peer(stop) {
                     return Err(());
                 }

@@ -256,9 +256,12 @@ mod tests {
         let r = table("name = \"x\"\nperiod_s = 0.001\n[c]\nkp = 5.0\n[c.rbf]\nnodes = 7\n");
         let u = table("name = \"y\"\n[c]\nkp = [1.0, 2.0, 3.0]\n");
         let m = first_missing(&u, &r, &[]).unwrap();
-        assert_eq!(m.path, "period_s");
-        assert!(m.expected.contains("a number, e.g. `period_s = 0.001`"), "{m}");
-        assert_eq!(m.others, vec!["c.rbf".to_string()]);
+        // Keys in the table's order (alphabetical): c.rbf, then period_s.
+        assert_eq!(m.path, "c.rbf");
+        assert!(m.expected.starts_with("a table [c.rbf] with nodes"), "{m}");
+        assert_eq!(m.others, vec!["period_s".to_string()]);
+        let only = first_missing(&u, &r, &["c.rbf"]).unwrap();
+        assert!(only.expected.contains("a number, e.g. `period_s = 0.001`"), "{only}");
         assert!(m.to_string().contains("defaults = true"), "{m}");
         assert!(first_missing(&u, &r, &["period_s", "c.rbf"]).is_none());
         let u = table("period_s = 1.0\n[c]\nkp = 1.0\n[c.rbf]\nnodes = 3\n");

@@ -526,3 +526,61 @@ fn installed_library_builds_bridges_through_pkg_config() {
         );
     }
 }
+
+/// Lockstep, `kill -9` of the controller at random points, with and without
+/// its dead node cleaned up at once (as another process's start does): the
+/// C bridge always takes a step in the safe state (zeros written, a
+/// lockstep timeout counted) instead of pausing with the last `Run`
+/// set-point in force (issue 25: the cleaned-up case paused without a
+/// timeout).
+#[test]
+fn lockstep_kill_9_of_the_controller_always_reaches_the_safe_state() {
+    c_bridge_examples();
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(7, |d| d.subsec_nanos() as u64);
+    let mut rng = seed | 1;
+    let mut next = move || {
+        // xorshift64: a different kill point each run and each round.
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    for round in 0..4 {
+        let iso = Isolation::new(&format!("lskill{round}"));
+        let dir = temp_dir(&format!("lskill-{}", iso.robot));
+        let mon = Monitor::new(&iso);
+        let out_b = dir.join("bridge");
+        let mut b = c_bridge(
+            &iso,
+            "lockstep",
+            &out_b,
+            &dir.join("bridge.log"),
+            &["--lockstep-timeout", "0.2"],
+        );
+        let mut c = controller(&iso, "lockstep", &dir.join("ctl"), &dir.join("c.log"), &[]);
+        mon.until_state("applying a Run command", |s| {
+            (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
+        });
+        let wait_ms = next() % 300;
+        std::thread::sleep(Duration::from_millis(wait_ms));
+        c.kill9();
+        let cleaned = round % 2 == 1;
+        if cleaned {
+            omm_shared::ipc::cleanup_dead_nodes(&iso.iox_config());
+        }
+        mon.until_state(
+            &format!(
+                "in the safe state after kill -9 (round {round}, {wait_ms} ms, seed {seed}, cleaned {cleaned})"
+            ),
+            |s| (s.status & STATUS_SAFE_STATE != 0).then_some(()),
+        );
+        stop(&mut b);
+        let s = plant_summary(&out_b);
+        assert!(
+            u(&s, "lockstep_timeouts") >= 1,
+            "round {round} (cleaned {cleaned}): the last Run must time out: {s}"
+        );
+    }
+}
