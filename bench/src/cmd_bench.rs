@@ -54,9 +54,13 @@ pub struct Args {
     /// Length of one window [s] (default: 10, at most half of --duration).
     #[arg(long)]
     window: Option<f64>,
-    /// Output directory (created).
-    #[arg(long, default_value = "out/bench")]
-    out: PathBuf,
+    /// Output directory: refused when it holds files unless --force
+    /// [default: a fresh out/bench/<UTC timestamp>/, linked as out/bench/latest].
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Write into a --out directory that holds another run's files.
+    #[arg(long)]
+    force: bool,
     /// SCHED_FIFO priority of the controller, cyclictest and the pong side
     /// (the plant side runs at P − 10).
     #[arg(long, default_value_t = 80)]
@@ -802,7 +806,8 @@ impl Plan {
             stress = None;
         }
         let plan = Plan {
-            dir: args.out.clone(),
+            // Resolved by `run` (omm_shared::outdir) before any plan is made.
+            dir: args.out.clone().unwrap_or_default(),
             window: set.window,
             rotations: set.rotations,
             steps_per_window: set.steps.div_ceil(set.rotations),
@@ -1157,17 +1162,20 @@ fn announce(plan: &Plan, per_rotation: usize) {
 /// the report.
 pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let set = Settings::from_args(&args)?;
+    // The run folder (omm_shared::outdir): fresh, or an empty/--force --out.
+    let out = omm_shared::outdir::run_dir("bench", args.out.as_deref(), args.force)
+        .map_err(|e| CliError::arg("--out", e.to_string()))?;
+    let mut args = args;
+    args.out = Some(out.clone());
     if args.sim_speed_only {
-        std::fs::create_dir_all(&args.out)
-            .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
-        benchkit::simspeed::report(&args.out, args.duration).map_err(CliError::msg)?;
+        benchkit::simspeed::report(&out, args.duration).map_err(CliError::msg)?;
         return Ok(ExitCode::SUCCESS);
     }
     if args.cycle {
         return cycle_only(&args, &set);
     }
-    std::fs::create_dir_all(args.out.join("windows"))
-        .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
+    std::fs::create_dir_all(out.join("windows"))
+        .map_err(|e| CliError::arg("--out", format!("{}: {e}", out.display())))?;
     // Before measuring for minutes: can the results be written where asked?
     let repo_results = if args.update_results {
         Some(find_repo_results().ok_or_else(|| {
@@ -1237,7 +1245,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
     write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
     append_record_section(&plan.dir.join("RESULTS.md"), &record_cost)?;
-    let law = session.agg.get("step_ahc").map(|h| hist::percentiles(h).p50);
+    let law = session
+        .agg
+        .get("step_ahc")
+        .map(|h| hist::percentiles(h).p50);
     let cycle = benchkit::cycle::section(&plan.dir.join("windows"), law);
     append_text(&plan.dir.join("RESULTS.md"), &cycle)?;
     if let Some(repo) = repo_results.as_deref() {
@@ -1274,7 +1285,7 @@ fn cycle_only(args: &Args, set: &Settings) -> Result<ExitCode, CliError> {
     rt::install_stop_handler().map_err(CliError::msg)?;
     let (_dma, _) = hold_cpu_dma_latency(args.no_cpu_dma_latency);
     let plan = benchkit::cycle::Plan {
-        dir: args.out.clone(),
+        dir: args.out.clone().unwrap_or_default(),
         window: args.window.unwrap_or(5.0),
         rotations: ((args.duration / args.window.unwrap_or(5.0)).round() as usize).max(1),
         cpu: set.cpu,

@@ -513,6 +513,8 @@ pub struct ReferenceSummary {
     /// Accepted / refused counts.
     #[serde(flatten)]
     pub counters: TrajCounters,
+    /// The last refusal in full (point, axis, value, limit); code 0 = none.
+    pub last_refusal_detail: crate::trajectory::Refusal,
 }
 
 /// The control loop: law, safety, measurements, and the ports it talks through.
@@ -696,10 +698,10 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                     let result = match verdict {
                         None => self.follower.offer(&m, now),
                         Some(0) => self.follower.offer_prechecked(&m, now),
-                        Some(code) => {
-                            self.follower.refuse(m.seq, code);
-                            Err(code)
-                        }
+                        // Refused by the receiver thread: the checks run again
+                        // here (deterministic, same limits) to keep the
+                        // refusal's detail (point, axis, value, limit).
+                        Some(_) => self.follower.offer(&m, now),
                     };
                     let outcome = result.err().unwrap_or(0);
                     if let Some(r) = self.rec.as_mut() {
@@ -929,8 +931,14 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         self.last_reason = reason;
         let now = self.clock.now_ns();
         let begin = if self.stages.is_open() {
-            self.stages
-                .lap(if law_ran { stage::LAW } else { stage::TRAJECTORY }, now);
+            self.stages.lap(
+                if law_ran {
+                    stage::LAW
+                } else {
+                    stage::TRAJECTORY
+                },
+                now,
+            );
             self.cycle_begin_ns
         } else {
             t_read_ns
@@ -1327,6 +1335,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
                 pending: self.follower.pending(),
                 first_splice_s: self.follower.first_splice_ns().map(|t| t as f64 * 1e-9),
                 counters: *self.follower.counters(),
+                last_refusal_detail: *self.follower.last_refusal(),
             },
             stages: self.stages.summary(),
         }

@@ -84,7 +84,11 @@
 //!   first state, and whenever the command service has no publisher (the
 //!   controller left), the plant pauses — simulated time stands still,
 //!   nothing is counted — and re-publishes its current state when a
-//!   controller (re)appears.
+//!   controller (re)appears. A controller that vanishes after a `Run`
+//!   (killed, its node cleaned up by another process) does not skip the
+//!   timeout: the step at its end is taken in the safe state (zeros
+//!   written, a lockstep timeout counted) before the pause, so the drives
+//!   never keep a `Run` set-point while nobody controls them.
 //! * [`Mode::Paced`]: free-runs on absolute deadlines like realtime, and
 //!   acts on the state of the same period: sense → controller → actuate
 //!   inside one period, as a motor-driver bus cycle does. A period whose
@@ -109,8 +113,12 @@
 //! `receive time − publish stamp of k`. In realtime mode a command is
 //! received at the plant's next tick, so the round trip includes the phase
 //! between the two 1 kHz clocks (up to one period). A command whose
-//! `state_seq` was never published (0, or ahead of the last published seq)
-//! is counted in `unmatched_commands`. A controller that holds across a
+//! `state_seq` was never published (ahead of the last published seq) is
+//! counted in `unmatched_commands`. `state_seq == 0` is not: it is the Hold
+//! of a controller that has read no state yet (a controller started before
+//! or with the plant publishes such Holds each period until its first
+//! state, and the command service's history hands the newest one to a
+//! plant that subscribes later), counted only in `commands_received`. A controller that holds across a
 //! bridge restart can send one such command: its Hold still names the
 //! previous bridge's last state until it has read the new bridge's first.
 //!
@@ -133,9 +141,9 @@ use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Send
 use omm_shared::latency::LatencyHistogram;
 use omm_shared::record::ring::RingWriter;
 use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
-use omm_shared::stages::StageTimer;
 use omm_shared::rt;
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
+use omm_shared::stages::StageTimer;
 use omm_shared::trust::PeerGate;
 use std::fmt;
 use std::path::Path;
@@ -260,6 +268,9 @@ pub enum Mode {
 }
 
 impl Mode {
+    /// Every mode (help texts list their names).
+    pub const ALL: [Self; 3] = [Self::Realtime, Self::Paced, Self::Lockstep];
+
     /// `realtime`, `paced` or `lockstep`.
     pub fn parse(s: &str) -> Option<Self> {
         match s {
@@ -442,8 +453,12 @@ pub enum Link {
     Repeat,
     /// A published state too old to be in the ring.
     Old,
-    /// A seq never published (0 or ahead of the last one).
+    /// A seq ahead of the last one published.
     Unmatched,
+    /// `state_seq == 0`: a controller that has read no state yet (its
+    /// start-up Holds; one may be the history sample a new subscriber
+    /// receives). Not an anomaly, not counted as unmatched.
+    NoState,
 }
 
 impl StampRing {
@@ -482,7 +497,10 @@ impl StampRing {
 
     /// Links a command for `state_seq` received at `now_ns`. Real-time safe.
     pub fn link(&mut self, state_seq: u64, now_ns: u64) -> Link {
-        if state_seq == 0 || state_seq > self.last {
+        if state_seq == 0 {
+            return Link::NoState;
+        }
+        if state_seq > self.last {
             return Link::Unmatched;
         }
         let i = (state_seq & self.mask) as usize;
@@ -859,7 +877,7 @@ impl<B: Backend> Bridge<B> {
                 self.round_trip.record(rtt);
             }
             Link::Unmatched => self.stats.unmatched_commands += 1,
-            Link::Repeat | Link::Old => {}
+            Link::Repeat | Link::Old | Link::NoState => {}
         }
         link
     }
@@ -1106,6 +1124,20 @@ impl<B: Backend> Bridge<B> {
                 self.stats.discarded_commands += 1;
             }
             if !self.controller_present() {
+                if self.peer_running {
+                    // The controller vanished after a Run (kill -9, its
+                    // node already cleaned up): its last set-point must not
+                    // stay in force while the plant pauses. The timeout runs
+                    // on; at its end the step is taken in the safe state
+                    // (zeros written), then the plant pauses for a peer.
+                    let now = monotonic_ns();
+                    if now >= deadline {
+                        return Ok(None);
+                    }
+                    let slice = (deadline - now).min(WAIT_SLICE_NS);
+                    self.cmd_rx.wait(Duration::from_nanos(slice));
+                    continue;
+                }
                 if !self.wait_for_peer(stop) {
                     return Err(());
                 }
@@ -1276,7 +1308,7 @@ mod tests {
         assert_eq!(r.link(5, 520), Link::First(20));
         assert_eq!(r.link(1, 700), Link::Old, "overwritten by seq 5");
         assert_eq!(r.link(7, 700), Link::Unmatched);
-        assert_eq!(r.link(0, 700), Link::Unmatched);
+        assert_eq!(r.link(0, 700), Link::NoState, "a start-up Hold");
     }
 
     #[test]

@@ -6,16 +6,19 @@
 pub mod abi;
 pub mod alloc_count;
 pub mod dynamics;
+pub mod health;
 pub mod ipc;
 pub mod kinematics;
 pub mod latency;
 pub mod linalg;
 pub mod memory;
+pub mod outdir;
 pub mod params;
 pub mod record;
 pub mod rt;
 pub mod scenario;
 pub mod stages;
+pub mod strict;
 pub mod trajlog;
 pub mod trust;
 

@@ -272,21 +272,43 @@ fn c_bridge_realtime_hold_resume_refusal_and_controller_crash() {
 /// loop) and the C++ bridge (its own cycle on the port) each drive a paced
 /// controller: states answered by their own commands, applied in Run, no
 /// command for a state never published, no controller fault.
+///
+/// Both start orders, each made certain rather than left to the scheduler:
+/// the C bridge joins a controller that is already holding (what a slow
+/// first start of a freshly built bridge produced, issue 25: the
+/// controller's start-up Holds name state 0, and the command service's
+/// history hands the newest to the bridge, which once counted it as
+/// unmatched); the controller joins a C++ bridge already publishing.
 #[test]
 fn c_and_cpp_bridges_drive_a_paced_controller() {
     let (c_exe, cpp_exe) = c_bridge_examples();
-    for (tag, exe) in [("cpaced", c_exe), ("cpppaced", cpp_exe)] {
+    for (tag, exe, controller_first) in [("cpaced", c_exe, true), ("cpppaced", cpp_exe, false)] {
         let iso = Isolation::new(tag);
         let dir = temp_dir(&format!("paced-{}", iso.robot));
         let mon = Monitor::new(&iso);
         let out_b = dir.join("bridge");
-        let mut p = Process::new(&exe);
-        p.args(["--robot", &iso.robot, "--mode", "paced", "--out"])
-            .arg(&out_b)
-            .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
-        let mut b = Spawned::start(tag, p, dir.join("bridge.log"));
         let out_c = dir.join("ctl");
-        let mut c = controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]);
+        let start_bridge = || {
+            let mut p = Process::new(&exe);
+            p.args(["--robot", &iso.robot, "--mode", "paced", "--out"])
+                .arg(&out_b)
+                .env(omm_shared::ipc::PREFIX_ENV, &iso.prefix);
+            Spawned::start(tag, p, dir.join("bridge.log"))
+        };
+        let (mut b, mut c) = if controller_first {
+            let c = controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]);
+            mon.until_command("(a start-up Hold before any state)", |c| {
+                (c.mode == MODE_HOLD && c.state_seq == 0).then_some(())
+            });
+            (start_bridge(), c)
+        } else {
+            let b = start_bridge();
+            mon.until_state("from the bridge", |_| Some(()));
+            (
+                b,
+                controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]),
+            )
+        };
         let mut runs = 0;
         mon.until_command("(1000 Run commands)", |c| {
             runs += u64::from(c.mode == MODE_RUN);
@@ -504,6 +526,64 @@ fn installed_library_builds_bridges_through_pkg_config() {
         assert!(
             err.contains("--mode must be one of lockstep, paced, realtime"),
             "{err}"
+        );
+    }
+}
+
+/// Lockstep, `kill -9` of the controller at random points, with and without
+/// its dead node cleaned up at once (as another process's start does): the
+/// C bridge always takes a step in the safe state (zeros written, a
+/// lockstep timeout counted) instead of pausing with the last `Run`
+/// set-point in force (issue 25: the cleaned-up case paused without a
+/// timeout).
+#[test]
+fn lockstep_kill_9_of_the_controller_always_reaches_the_safe_state() {
+    c_bridge_examples();
+    let seed = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(7, |d| d.subsec_nanos() as u64);
+    let mut rng = seed | 1;
+    let mut next = move || {
+        // xorshift64: a different kill point each run and each round.
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        rng
+    };
+    for round in 0..4 {
+        let iso = Isolation::new(&format!("lskill{round}"));
+        let dir = temp_dir(&format!("lskill-{}", iso.robot));
+        let mon = Monitor::new(&iso);
+        let out_b = dir.join("bridge");
+        let mut b = c_bridge(
+            &iso,
+            "lockstep",
+            &out_b,
+            &dir.join("bridge.log"),
+            &["--lockstep-timeout", "0.2"],
+        );
+        let mut c = controller(&iso, "lockstep", &dir.join("ctl"), &dir.join("c.log"), &[]);
+        mon.until_state("applying a Run command", |s| {
+            (s.status & STATUS_SAFE_STATE == 0 && s.applied_command_seq > 0).then_some(())
+        });
+        let wait_ms = next() % 300;
+        std::thread::sleep(Duration::from_millis(wait_ms));
+        c.kill9();
+        let cleaned = round % 2 == 1;
+        if cleaned {
+            omm_shared::ipc::cleanup_dead_nodes(&iso.iox_config());
+        }
+        mon.until_state(
+            &format!(
+                "in the safe state after kill -9 (round {round}, {wait_ms} ms, seed {seed}, cleaned {cleaned})"
+            ),
+            |s| (s.status & STATUS_SAFE_STATE != 0).then_some(()),
+        );
+        stop(&mut b);
+        let s = plant_summary(&out_b);
+        assert!(
+            u(&s, "lockstep_timeouts") >= 1,
+            "round {round} (cleaned {cleaned}): the last Run must time out: {s}"
         );
     }
 }
