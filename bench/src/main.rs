@@ -17,6 +17,7 @@ mod cmd_model;
 mod cmd_monitor;
 mod cmd_record;
 mod cmd_replay;
+mod cmd_ros2;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;
@@ -52,6 +53,8 @@ enum Command {
     Monitor(cmd_monitor::Args),
     /// Relay telemetry between iceoryx2 domains/hosts over Zenoh (runs omm-tunnel; see docs/monitor.md).
     Tunnel(cmd_tunnel::Args),
+    /// ROS 2 bridge: /joint_states, /diagnostics, tracking error; JointTrajectory in with a flag (docs/ros2.md).
+    Ros2(cmd_ros2::Args),
 }
 
 fn main() -> Result<ExitCode, CliError> {
@@ -70,5 +73,6 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Replay(args) => cmd_replay::run(args),
         Command::Monitor(args) => cmd_monitor::run(args),
         Command::Tunnel(args) => cmd_tunnel::run(args),
+        Command::Ros2(args) => cmd_ros2::run(args),
     }
 }
