@@ -5,14 +5,14 @@ Fast DDS) that watches and commands omm's ROS 2 bridge like any ROS 2 tool.
     ros2_probe.py observe --robot R --out FILE.json
         /joint_states for 2 s from the first message, /diagnostics (Run),
         /omm/R/tracking_error; publishes JointTrajectory messages on
-        /omm/R/joint_trajectory and records how many subscriptions matched;
-        prints "PROBE: stop the plant" and waits for the controller's Hold on
-        /diagnostics.
+        /omm/R/joint_trajectory and records how many subscriptions matched.
     ros2_probe.py send --robot R --cases CASES.json --out FILE.json
         publishes each case's JointTrajectory once the bridge subscribes,
         and waits for the bridge's verdict on /diagnostics (refused or
         accepted); after the last case, waits `settle_s` and averages 1 s of
         /joint_states.
+    --then-hold (either mode): at the end print "PROBE: stop the plant" and
+        wait for the controller's Hold on /diagnostics.
 
 Exit 0 with the JSON written, 1 on a timeout (the JSON says how far it got).
 Assertions are the Rust test's.
@@ -131,13 +131,9 @@ def observe(p, a, res):
         p.spin_for(0.5)
     res["trajectory_subscriptions"] = matched
     res["bridge_before_stop"] = p.diag_bridge[-1] if p.diag_bridge else None
-    res["controller_before_stop"] = p.diag_ctl[-1] if p.diag_ctl else None
-    print("PROBE: stop the plant", flush=True)
-    ok = p.spin_until(lambda: p.diag_ctl and p.diag_ctl[-1]["message"].startswith("Hold"), 30)
-    res["diag_hold"] = p.diag_ctl[-1] if p.diag_ctl else None
-    if not ok:
-        res["error"] = "no Hold on /diagnostics within 30 s of the stop"
-        return 1
+    res["controller_end"] = p.diag_ctl[-1] if p.diag_ctl else None
+    if a.then_hold:
+        return wait_hold(p, res)
     return 0
 
 
@@ -185,6 +181,19 @@ def send(p, a, res):
                                   for i in range(len(tail[-1][3]))],
                             samples=len(tail))
     res["controller_end"] = p.diag_ctl[-1] if p.diag_ctl else None
+    if a.then_hold:
+        return wait_hold(p, res)
+    return 0
+
+
+def wait_hold(p, res):
+    """Asks the test to stop the plant; waits for the controller's Hold."""
+    print("PROBE: stop the plant", flush=True)
+    ok = p.spin_until(lambda: p.diag_ctl and p.diag_ctl[-1]["message"].startswith("Hold"), 30)
+    res["diag_hold"] = p.diag_ctl[-1] if p.diag_ctl else None
+    if not ok:
+        res["error"] = "no Hold on /diagnostics within 30 s of the stop"
+        return 1
     return 0
 
 
@@ -196,6 +205,8 @@ def main():
     ap.add_argument("--cases")
     ap.add_argument("--window-s", type=float, default=2.0)
     ap.add_argument("--settle-s", type=float, default=0.0)
+    ap.add_argument("--then-hold", action="store_true",
+                    help="at the end, print the stop mark and wait for Hold")
     a = ap.parse_args()
     rclpy.init()
     p = Probe(a.robot)
