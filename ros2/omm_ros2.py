@@ -47,6 +47,7 @@ import argparse
 import collections
 import math
 import os
+import re
 import signal
 import sys
 import time
@@ -152,6 +153,15 @@ VERDICT_TIMEOUT_S = 10.0
 STREAM_LEAD_S = 0.2
 #: Compute-time percentiles over the status samples of this window [s].
 PERCENTILE_WINDOW_S = 60.0
+
+
+def ros_robot_name(robot: str) -> str:
+    """The robot name as a ROS name token: omm allows ``-``, ROS names only
+    letters, digits and single ``_``, not starting with a digit. Each run of
+    other characters becomes ``_``; a leading digit gets an ``r`` before it
+    (``robot-1`` → ``robot_1``, ``7x`` → ``r7x``)."""
+    out = re.sub(r"[^A-Za-z0-9]+", "_", robot)
+    return "r" + out if out[:1].isdigit() else out
 
 
 def hold_text(bits: int) -> str:
@@ -381,6 +391,7 @@ class Ros2Bridge:
         self.axis_names = self.names[:N_AXES]
         self.offset = epoch_offset_ns()
         robot = args.robot
+        self.ros_robot = ros_robot_name(robot)
 
         iox.set_log_level_from_env_or(iox.LogLevel.Error)
         cfg = iox_config(iox)
@@ -428,7 +439,7 @@ class Ros2Bridge:
 
         # ROS 2
         self.node = rclpy.create_node(
-            f"omm_ros2_{robot.replace('-', '_')}",
+            f"omm_ros2_{self.ros_robot}",
             enable_rosout=True,
         )
         self.log = self.node.get_logger()
@@ -444,7 +455,7 @@ class Ros2Bridge:
         self.js_pub = self.node.create_publisher(JointState, "/joint_states", out_qos)
         self.diag_pub = self.node.create_publisher(DiagnosticArray, "/diagnostics", out_qos)
         self.err_pub = self.node.create_publisher(
-            JointState, f"/omm/{robot}/tracking_error", out_qos
+            JointState, f"/omm/{self.ros_robot}/tracking_error", out_qos
         )
         self.traj_sub = None
         if args.allow_inbound_trajectory:
@@ -453,7 +464,8 @@ class Ros2Bridge:
             # joint_trajectory_controller subscribes with the system
             # default profile: reliable, volatile; keep last 10 here.
             self.traj_sub = self.node.create_subscription(
-                JointTrajectory, f"/omm/{robot}/joint_trajectory", self.on_trajectory, out_qos
+                JointTrajectory, f"/omm/{self.ros_robot}/joint_trajectory", self.on_trajectory,
+                out_qos,
             )
 
         # State of the bridge
@@ -789,7 +801,8 @@ def main(argv=None) -> int:
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
     print(
-        f"omm ros2: robot '{args.robot}', /joint_states at {args.rate:g} Hz, "
+        f"omm ros2: robot '{args.robot}' (ROS topics /omm/{ros_robot_name(args.robot)}/…), "
+        f"/joint_states at {args.rate:g} Hz, "
         f"inbound trajectories {'ALLOWED' if args.allow_inbound_trajectory else 'off'}, "
         f"effort {'on' if args.effort else 'off'}, ROS_DOMAIN_ID "
         f"{os.environ.get('ROS_DOMAIN_ID', '0 (default)')}, "

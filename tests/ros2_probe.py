@@ -23,7 +23,12 @@ import json
 import sys
 import time
 
-import rclpy
+import os
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "ros2"))
+
+import rclpy  # noqa: E402
+from omm_ros2 import ros_robot_name  # noqa: E402
 from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -41,6 +46,7 @@ QOS = QoSProfile(
 class Probe:
     def __init__(self, robot):
         self.node = rclpy.create_node("omm_test_probe")
+        robot = ros_robot_name(robot)
         self.robot = robot
         self.js = []
         self.err = []
@@ -169,7 +175,14 @@ def send(p, a, res):
                                  controller=p.diag_ctl[-1] if p.diag_ctl else None))
     last = cases[-1]
     if a.settle_s > 0:
-        p.spin_for(last["points"][-1]["t"] + a.settle_s)
+        # Wait in trajectory time (the plant's clock, which lags the wall
+        # clock when the loaded VM makes the paced plant skip periods).
+        sim0 = float(res["cases"][-1]["controller"]["values"]["sim_time_s"])
+        target = sim0 + last["points"][-1]["t"] + a.settle_s
+        if not p.spin_until(lambda: p.diag_ctl and
+                            float(p.diag_ctl[-1]["values"].get("sim_time_s", 0)) >= target, 180):
+            res["error"] = f"the controller's trajectory time did not reach {target} s"
+            return 1
         n0 = len(p.js)
         p.spin_for(1.0)
         tail = p.js[n0:]
@@ -216,8 +229,6 @@ def main():
     finally:
         with open(a.out + ".tmp", "w") as f:
             json.dump(res, f)
-        import os
-
         os.replace(a.out + ".tmp", a.out)
         p.node.destroy_node()
         rclpy.try_shutdown()

@@ -123,12 +123,9 @@ fn start_pair(iso: &Isolation, out: &Path) -> (Spawned, Spawned) {
     let ctl = Spawned::start("omm-controller", c, out.join("controller.log"));
     ipc::init_logging();
     let node = ipc::create_node("omm-test-ros2", &iso.iox_config()).unwrap();
-    let ch = Channel::<ControllerStatus>::open(
-        &node,
-        &status_service(&iso.robot),
-        qos::MAX_PUBLISHERS,
-    )
-    .unwrap();
+    let ch =
+        Channel::<ControllerStatus>::open(&node, &status_service(&iso.robot), qos::MAX_PUBLISHERS)
+            .unwrap();
     let rx = ch.receiver().unwrap();
     let st = poll_until(SOON, || {
         rx.newest()
@@ -239,6 +236,7 @@ fn joint_states_diagnostics_and_tracking_error_reach_rclpy_and_the_bridge_is_rea
     let iso = Isolation::new("ros2-out");
     let out = temp_dir("ros2-out");
     let dom = ros_domain_id(0);
+    let off0 = epoch_offset_ns();
     let (mut plant, mut ctl) = start_pair(&iso, &out);
     let mut br = bridge(&iso, &out, dom, &[]);
     let mut pr = probe(&iso, &out, dom, &["observe"]);
@@ -277,7 +275,10 @@ fn joint_states_diagnostics_and_tracking_error_reach_rclpy_and_the_bridge_is_rea
             "no effort without --effort"
         );
         let stamp = m["stamp_ns"].as_u64().unwrap();
-        assert!(stamp > last_stamp, "stamps rise: {stamp} after {last_stamp}");
+        assert!(
+            stamp > last_stamp,
+            "stamps rise: {stamp} after {last_stamp}"
+        );
         last_stamp = stamp;
         rows.push((stamp, pos));
     }
@@ -301,7 +302,11 @@ fn joint_states_diagnostics_and_tracking_error_reach_rclpy_and_the_bridge_is_rea
     rec.sort_by_key(|r| r.0);
     rec.dedup_by_key(|r| r.0);
     assert!(rec.len() > 1000, "{} states in the record", rec.len());
-    let off = epoch_offset_ns();
+    // The bridge's CLOCK_REALTIME − CLOCK_MONOTONIC, as the test sees it
+    // before and after (the two differ only by NTP's slewing meanwhile).
+    let off1 = epoch_offset_ns();
+    let off = off0 / 2 + off1 / 2;
+    let slack = (off1 - off0).abs();
     let mut worst_dt = 0i64;
     for (stamp, pos) in &rows {
         let mono = (*stamp as i64 - off) as u64;
@@ -313,7 +318,7 @@ fn joint_states_diagnostics_and_tracking_error_reach_rclpy_and_the_bridge_is_rea
         let dt = (rec[k].0 as i64 - mono as i64).abs();
         worst_dt = worst_dt.max(dt);
         assert!(
-            dt < 500_000,
+            dt < 500_000 + slack,
             "no recorded state within 0.5 ms of stamp {stamp} ({dt} ns)"
         );
         let lo = k.saturating_sub(1);
@@ -525,7 +530,10 @@ fn a_joint_trajectory_moves_the_arm_bad_ones_are_refused_and_hold_is_reported() 
         platform_dev < 0.01,
         "the platform stays on course: {platform_dev}"
     );
-    assert!(rows.last().unwrap()[0] > splice + 5.5, "the run outlasts the motion");
+    assert!(
+        rows.last().unwrap()[0] > splice + 5.5,
+        "the run outlasts the motion"
+    );
     for (j, e) in arm_end.iter().enumerate() {
         assert!(*e < 0.1, "theta{} held within 0.1 rad: {e}", j + 1);
     }
