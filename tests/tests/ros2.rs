@@ -208,7 +208,7 @@ fn epoch_offset_ns() -> i64 {
         };
         // SAFETY: a valid timespec out-pointer.
         unsafe { libc::clock_gettime(id, &mut t) };
-        t.tv_sec as i64 * 1_000_000_000 + t.tv_nsec as i64
+        t.tv_sec * 1_000_000_000 + t.tv_nsec
     };
     let m = read(libc::CLOCK_MONOTONIC);
     read(libc::CLOCK_REALTIME) - m
