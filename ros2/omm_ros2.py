@@ -496,10 +496,33 @@ class Ros2Bridge:
         self.last_refusal_at = None
         self.last_accepted = ""
 
-        period = 1.0 / args.rate
-        self.node.create_timer(period, self.tick_joint_states)
-        self.node.create_timer(0.02, self.tick_status)
-        self.node.create_timer(1.0, self.tick_diagnostics)
+    def run(self, executor, stop, t_end):
+        """The bridge's loop: its own deadlines on the monotonic clock (rclpy's
+        Python timers cost more CPU than the work, which on a loaded 2-core
+        machine cut /joint_states to about half the rate), and the executor
+        only for the inbound subscription, waiting in rcl until the next
+        deadline or a message. A late tick skips the missed ones: no burst."""
+        period = 1.0 / self.args.rate
+        now = time.monotonic()
+        next_js, next_status, next_diag = now, now, now + 1.0
+        while not stop and (t_end is None or now < t_end):
+            if now >= next_js:
+                self.tick_joint_states()
+                next_js += period
+                if next_js <= now:
+                    next_js = now + period
+            if now >= next_status:
+                self.tick_status()
+                next_status = now + 0.02
+            if now >= next_diag:
+                self.tick_diagnostics()
+                next_diag += 1.0
+                if next_diag <= now:
+                    next_diag = now + 1.0
+            wait = min(next_js, next_status, next_diag) - time.monotonic()
+            if wait > 0:
+                executor.spin_once(timeout_sec=wait)
+            now = time.monotonic()
 
     # -- out ------------------------------------------------------------------
 
@@ -816,8 +839,7 @@ def main(argv=None) -> int:
     ex.add_node(bridge.node)
     t_end = time.monotonic() + args.duration if args.duration > 0 else None
     try:
-        while not stop and (t_end is None or time.monotonic() < t_end):
-            ex.spin_once(timeout_sec=0.05)
+        bridge.run(ex, stop, t_end)
     finally:
         c = bridge.c
         bridge.close()

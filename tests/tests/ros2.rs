@@ -307,36 +307,53 @@ fn joint_states_diagnostics_and_tracking_error_reach_rclpy_and_the_bridge_is_rea
     let off1 = epoch_offset_ns();
     let off = off0 / 2 + off1 / 2;
     let slack = (off1 - off0).abs();
-    let mut worst_dt = 0i64;
+    // A state the controller skipped (newest wins: a seq gap) is not in its
+    // record; it lies between the recorded states before and after it, and
+    // within one sample of them.
+    let (mut matched, mut skipped) = (0usize, 0usize);
     for (stamp, pos) in &rows {
         let mono = (*stamp as i64 - off) as u64;
         let k = rec.partition_point(|r| r.0 < mono);
-        let k = [k.saturating_sub(1), k.min(rec.len() - 1)]
+        let near = [k.saturating_sub(1), k.min(rec.len() - 1)]
             .into_iter()
             .min_by_key(|&j| (rec[j].0 as i64 - mono as i64).abs())
             .unwrap();
-        let dt = (rec[k].0 as i64 - mono as i64).abs();
-        worst_dt = worst_dt.max(dt);
-        assert!(
-            dt < 500_000 + slack,
-            "no recorded state within 0.5 ms of stamp {stamp} ({dt} ns)"
-        );
-        let lo = k.saturating_sub(1);
-        let hi = (k + 1).min(rec.len() - 1);
+        let dt = (rec[near].0 as i64 - mono as i64).abs();
+        let (lo, hi) = if dt < 500_000 + slack {
+            matched += 1;
+            (near.saturating_sub(1), (near + 1).min(rec.len() - 1))
+        } else {
+            skipped += 1;
+            assert!(
+                k > 0 && k < rec.len(),
+                "stamp {stamp} lies outside the record ({} .. {} ns)",
+                rec[0].0,
+                rec[rec.len() - 1].0
+            );
+            (k - 1, k)
+        };
         for i in 0..12 {
             let (a, b) = (lo..=hi).fold((f64::MAX, f64::MIN), |(a, b), j| {
                 (a.min(rec[j].1[i]), b.max(rec[j].1[i]))
             });
+            let d = if dt < 500_000 + slack { 0.0 } else { b - a };
             assert!(
-                pos[i] >= a - 1e-12 && pos[i] <= b + 1e-12,
+                pos[i] >= a - d - 1e-12 && pos[i] <= b + d + 1e-12,
                 "{} = {} at stamp {stamp}, the record has {a}..{b} around it",
                 NAMES[i],
                 pos[i]
             );
         }
     }
+    // Most states reach the controller: the stamps line up with its record.
+    assert!(
+        matched > rows.len() / 2,
+        "{matched} of {} stamps match a recorded state",
+        rows.len()
+    );
     println!(
-        "{} /joint_states in 2 s, stamps within {worst_dt} ns of a recorded state",
+        "{} /joint_states in 2 s: {matched} are states in the controller's record, \
+         {skipped} states it skipped (seq gaps) lie within one sample of it",
         rows.len()
     );
 
