@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Creates (or reuses) the venv of the ROS 2 bridge (`omm ros2`,
-# ros2/omm_ros2.py) and of its test (tests/tests/ros2.rs): rclpy on Fast DDS
+# examples/ros2/omm_ros2.py) and of its test (tests/tests/ros2.rs): rclpy on Fast DDS
 # from PyPI's ROS 2 wheels and iceoryx2==0.9.3, pinned in
-# ros2/requirements.txt. No ROS installation is needed.
+# examples/ros2/requirements.txt. No ROS installation is needed.
 #
 # Usage: .ci/ros2-venv.sh [VENV_DIR]         (default: target/ros2-venv)
 # Env:   PYTHON=python3.x to choose the interpreter (the wheels used here are
@@ -15,7 +15,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.."
 
 venv="${1:-target/ros2-venv}"
 py="${PYTHON:-python3}"
-req="ros2/requirements.txt"
+req="examples/ros2/requirements.txt"
 
 check() {
   "$venv/bin/python" - <<'PY' 2>/dev/null
@@ -28,7 +28,7 @@ from trajectory_msgs.msg import JointTrajectory  # noqa: F401
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: F401
 from std_msgs.msg import Float64MultiArray  # noqa: F401
 want = {}
-for line in open("ros2/requirements.txt"):
+for line in open("examples/ros2/requirements.txt"):
     line = line.split("#")[0].strip()
     if "==" in line:
         name, v = line.split("==")

@@ -25,7 +25,7 @@ import time
 
 import os
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "ros2"))
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "examples", "ros2"))
 
 import rclpy  # noqa: E402
 from omm_ros2 import ros_robot_name  # noqa: E402

@@ -1,8 +1,8 @@
 //! `omm ros2 --robot R [--domain NAME] [--ros-domain-id N] [--rate HZ]
 //! [--allow-inbound-trajectory]`: runs omm's ROS 2 bridge (docs/ros2.md).
 //!
-//! The bridge is a ROS 2 node in Python, `ros2/omm_ros2.py`, on the rclpy
-//! and Fast DDS wheels from PyPI (`ros2/requirements.txt`), installed into
+//! The bridge is a ROS 2 node in Python, `examples/ros2/omm_ros2.py`, on the rclpy
+//! and Fast DDS wheels from PyPI (`examples/ros2/requirements.txt`), installed into
 //! a venv by `.ci/ros2-venv.sh` (`target/ros2-venv`). This command checks
 //! the arguments, finds that venv and the script, and replaces itself with
 //! the node (signals and the exit status are the node's). No ROS 2 code is
@@ -69,14 +69,14 @@ fn target_dir() -> Option<PathBuf> {
     Some(exe.parent()?.parent()?.to_path_buf())
 }
 
-/// `ros2/omm_ros2.py` of the repository this `omm` was built from.
+/// `examples/ros2/omm_ros2.py` of the repository this `omm` was built from.
 fn script() -> Option<PathBuf> {
     let built_from = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let beside = target_dir().and_then(|t| t.parent().map(Path::to_path_buf));
     beside
         .into_iter()
         .chain([built_from])
-        .map(|root| root.join("ros2").join("omm_ros2.py"))
+        .map(|root| root.join("examples").join("ros2").join("omm_ros2.py"))
         .find(|p| p.is_file())
 }
 
@@ -138,7 +138,7 @@ pub fn run(a: Args) -> Result<ExitCode, CliError> {
     let py = python(a.python)?;
     let script = script().ok_or_else(|| {
         CliError::msg(
-            "ros2/omm_ros2.py not found beside this omm's target directory \
+            "examples/ros2/omm_ros2.py not found beside this omm's target directory \
              nor in the repository it was built from",
         )
     })?;

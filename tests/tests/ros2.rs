@@ -1,4 +1,4 @@
-//! omm's ROS 2 bridge (`omm ros2`, `ros2/omm_ros2.py`, issue 26) against a
+//! omm's ROS 2 bridge (`omm ros2`, `examples/ros2/omm_ros2.py`, issue 26) against a
 //! real ROS 2 node: `tests/ros2_probe.py`, plain rclpy on Fast DDS from
 //! PyPI's ROS 2 wheels, with the real `omm-plant` and `omm-controller` in
 //! paced mode.
@@ -8,7 +8,7 @@
 //! reuses a good venv without network access). When it cannot be made the
 //! tests FAIL with the script's message; they never skip.
 //! `OMM_ROS2_PYTHON=/path/to/python` selects an interpreter that has the
-//! packages of `ros2/requirements.txt` instead.
+//! packages of `examples/ros2/requirements.txt` instead.
 //!
 //! Isolation: an iceoryx2 prefix and robot per test ([`Isolation`]), a ROS
 //! domain id per test, and `ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`.
@@ -86,7 +86,7 @@ fn ros2_python() -> PathBuf {
     match r {
         Ok(p) => p.clone(),
         Err(e) => panic!(
-            "the ROS 2 tests need the venv of ros2/requirements.txt (rclpy + Fast DDS wheels \
+            "the ROS 2 tests need the venv of examples/ros2/requirements.txt (rclpy + Fast DDS wheels \
              from PyPI; .ci/run makes it with .ci/ros2-venv.sh). They do not skip.\n{e}"
         ),
     }
@@ -560,7 +560,7 @@ fn a_joint_trajectory_moves_the_arm_bad_ones_are_refused_and_hold_is_reported() 
 fn the_conversion_follows_joint_trajectory_controller_and_omm_trajectory_send() {
     let py = ros2_python();
     let o = Command::new(py)
-        .arg(repo_root().join("ros2").join("test_omm_ros2.py"))
+        .arg(repo_root().join("examples").join("ros2").join("test_omm_ros2.py"))
         .output()
         .unwrap();
     assert!(

@@ -6,10 +6,10 @@
 # end. Prints the plant's round trip (state published → its command
 # received) of each run from DIR/plant/summary.json.
 #
-# Usage: ros2/latency-check.sh [PAIRS] [OUT_DIR]   (default 3, /tmp/omm-ros2-latency)
+# Usage: examples/ros2/latency-check.sh [PAIRS] [OUT_DIR]   (default 3, /tmp/omm-ros2-latency)
 # Needs: cargo build --release; bash .ci/ros2-venv.sh
 set -euo pipefail
-cd "$(dirname "${BASH_SOURCE[0]}")/.."
+cd "$(dirname "${BASH_SOURCE[0]}")/../.."
 pairs="${1:-3}"
 out="${2:-/tmp/omm-ros2-latency}"
 bin=target/release

@@ -2,7 +2,7 @@
 """omm's ROS 2 bridge: joint states, diagnostics and trajectories on real DDS.
 
 A ROS 2 node (rclpy on Fast DDS, from the PyPI wheels in
-``ros2/requirements.txt``) beside ``omm-controller``. It reads omm's
+``examples/ros2/requirements.txt``) beside ``omm-controller``. It reads omm's
 iceoryx2 services with the official iceoryx2 Python package (pinned to the
 Rust side's 0.9.3) and never takes part in the 1 kHz loop: it subscribes to
 ``omm/<robot>/state`` (the plant's publisher) and ``omm/<robot>/status``
@@ -54,7 +54,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ABI_DIR = os.environ.get(
-    "OMM_PYTHON_ABI", os.path.join(HERE, os.pardir, "shared", "python")
+    "OMM_PYTHON_ABI", os.path.join(HERE, os.pardir, os.pardir, "shared", "python")
 )
 sys.path.insert(0, os.path.abspath(ABI_DIR))
 
@@ -805,12 +805,12 @@ def main(argv=None) -> int:
         have = version("iceoryx2")
         if have != IOX_VERSION:
             print(f"omm ros2: iceoryx2 {have} is installed, omm needs exactly "
-                  f"iceoryx2=={IOX_VERSION} (ros2/requirements.txt)", file=sys.stderr)
+                  f"iceoryx2=={IOX_VERSION} (examples/ros2/requirements.txt)", file=sys.stderr)
             return 1
         import rclpy
         from rclpy.signals import SignalHandlerOptions
     except Exception as e:
-        print(f"omm ros2: {e}: install the wheels of ros2/requirements.txt "
+        print(f"omm ros2: {e}: install the wheels of examples/ros2/requirements.txt "
               "(bash ros2/setup-venv.sh; docs/ros2.md)", file=sys.stderr)
         return 1
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
