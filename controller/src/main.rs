@@ -723,7 +723,7 @@ fn run_info(cfg: &ControllerConfig, scenario: &Scenario) -> RunInfo {
     let scen_toml = toml::to_string(scenario).unwrap_or_default();
     let mut m = std::collections::BTreeMap::new();
     for (k, v) in [
-        ("program", "omm-controller".to_string()),
+        ("program", omm_controller::recorder::PROGRAM.to_string()),
         ("version", env!("CARGO_PKG_VERSION").to_string()),
         ("robot", cfg.robot.clone()),
         ("mode", cfg.mode.name().to_string()),

@@ -7,14 +7,18 @@
 use omm_shared::abi::Trajectory;
 use omm_shared::record::file::{Recorder, RecorderTiming, RingSource, RunInfo};
 use omm_shared::record::ring::{RingError, RingWriter};
-use omm_shared::record::{ControllerCycle, PlainRecord, TrajectoryEvent, CYCLE_FRESH};
+use omm_shared::record::toolkit::{self, check_program};
+use omm_shared::record::{decode, ControllerCycle, PlainRecord, TrajectoryEvent, CYCLE_FRESH};
 use omm_shared::trajlog::{CsvWriter, Row};
 use std::path::{Path, PathBuf};
+
+/// The `program` metadata of a controller record.
+pub const PROGRAM: &str = "omm-controller";
 
 /// File names inside `<out>/controller/`.
 pub mod files {
     /// The MCAP record.
-    pub const MCAP: &str = "record.mcap";
+    pub const MCAP: &str = omm_shared::record::toolkit::MCAP;
     /// The cycle ring.
     pub const CYCLE_RING: &str = "record.ring";
     /// The trajectory-message ring.
@@ -257,8 +261,7 @@ pub fn summarize(
             realtime.set(m.get("mode").map(String::as_str) == Some("realtime"));
         },
         |m| {
-            if m.topic == TrajectoryEvent::TOPIC {
-                let e = TrajectoryEvent::from_bytes(m.record).ok_or("bad trajectory event size")?;
+            if let Some(e) = decode::<TrajectoryEvent>(&m)? {
                 if e.outcome == 0 {
                     s.trajectories_accepted += 1;
                 } else {
@@ -266,17 +269,9 @@ pub fn summarize(
                 }
                 return Ok(());
             }
-            if m.topic != ControllerCycle::TOPIC {
+            let Some(c) = decode::<ControllerCycle>(&m)? else {
                 return Ok(());
-            }
-            let c = ControllerCycle::from_bytes(m.record).ok_or_else(|| {
-                format!(
-                    "{} message of {} bytes, expected {}",
-                    m.topic,
-                    m.record.len(),
-                    std::mem::size_of::<ControllerCycle>()
-                )
-            })?;
+            };
             if !started {
                 started = true;
                 s.log_time_ns[0] = m.log_time;
@@ -355,9 +350,7 @@ pub fn summarize(
     if let Some(e) = csv_err {
         return Err(e);
     }
-    if info.run.metadata.get("program").map(String::as_str) != Some("omm-controller") {
-        return Err(format!("{}: not a controller record", path.display()));
-    }
+    check_program(path, &info, &[PROGRAM], "controller")?;
     s.tracking = acc
         .unwrap_or_else(|| TrackingAcc::new(settle.get().unwrap_or(0.0)))
         .finish()
@@ -372,49 +365,46 @@ pub fn summarize(
 }
 
 /// What `omm record recover` did in one `controller/` folder.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct RecoveredDir {
-    /// The MCAP completion.
-    pub mcap: omm_shared::record::file::RecoverReport,
-    /// `summary.json` was written from the record (the process had not).
-    pub wrote_summary: bool,
-    /// The derived counts.
-    pub summary: RecordSummary,
-}
+pub type RecoveredDir = omm_shared::record::toolkit::RecoveredDir<RecordSummary>;
 
-/// Completes `dir/record.mcap` from `dir/record.ring` and
-/// `dir/trajectory.ring`, rewrites `dir/trajectory.csv` from the record and,
-/// when the process did not write one, `dir/summary.json`. Idempotent.
-/// Not real-time safe.
-pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
-    use omm_shared::record::ring::RingReader;
-    let mcap = dir.join(files::MCAP);
-    if !mcap.exists() {
-        return Err(format!(
-            "{}: no record (the controller stopped before its recorder started)",
-            mcap.display()
-        ));
+/// The controller's part in [`toolkit::recover_dir`]: its two rings, its
+/// [`summarize`] (which rewrites `trajectory.csv`), and the keys a
+/// recovered `summary.json` takes from the record's metadata.
+struct ControllerRecord;
+
+impl toolkit::RecoverProgram for ControllerRecord {
+    type Summary = RecordSummary;
+    const WHAT: &'static str = "controller";
+
+    fn rings(&self, dir: &Path) -> Result<Vec<Box<dyn RingSource>>, String> {
+        use omm_shared::record::ring::RingReader;
+        Ok(vec![
+            Box::new(
+                RingReader::<ControllerCycle>::open(&dir.join(files::CYCLE_RING))
+                    .map_err(|e| e.to_string())?,
+            ),
+            Box::new(
+                RingReader::<TrajectoryEvent>::open(&dir.join(files::TRAJECTORY_RING))
+                    .map_err(|e| e.to_string())?,
+            ),
+        ])
     }
-    let rings: Vec<Box<dyn RingSource>> = vec![
-        Box::new(
-            RingReader::<ControllerCycle>::open(&dir.join(files::CYCLE_RING))
-                .map_err(|e| e.to_string())?,
-        ),
-        Box::new(
-            RingReader::<TrajectoryEvent>::open(&dir.join(files::TRAJECTORY_RING))
-                .map_err(|e| e.to_string())?,
-        ),
-    ];
-    let rep = omm_shared::record::file::recover(&mcap, rings)?;
-    let (summary, info) = summarize(&mcap, Some(&dir.join("trajectory.csv")), None)?;
-    let spath = dir.join("summary.json");
-    let own = std::fs::read_to_string(&spath)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v.get("recovered_from_record").is_none());
-    let mut wrote = false;
-    if !own {
-        let mut v = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+
+    fn summarize(
+        &self,
+        dir: &Path,
+        mcap: &Path,
+    ) -> Result<(RecordSummary, omm_shared::record::file::ReadInfo), String> {
+        summarize(mcap, Some(&dir.join("trajectory.csv")), None)
+    }
+
+    fn recovered_summary(
+        &self,
+        summary: &RecordSummary,
+        info: &omm_shared::record::file::ReadInfo,
+        rep: &omm_shared::record::file::RecoverReport,
+    ) -> Result<serde_json::Value, String> {
+        let mut v = serde_json::to_value(summary).map_err(|e| e.to_string())?;
         if let Some(o) = v.as_object_mut() {
             o.insert(
                 "recovered_from_record".into(),
@@ -446,19 +436,17 @@ pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
             }
             o.insert(
                 "record".into(),
-                serde_json::to_value(&rep).map_err(|e| e.to_string())?,
+                serde_json::to_value(rep).map_err(|e| e.to_string())?,
             );
         }
-        std::fs::write(
-            &spath,
-            serde_json::to_string_pretty(&v).unwrap_or_default() + "\n",
-        )
-        .map_err(|e| format!("{}: {e}", spath.display()))?;
-        wrote = true;
+        Ok(v)
     }
-    Ok(RecoveredDir {
-        mcap: rep,
-        wrote_summary: wrote,
-        summary,
-    })
+}
+
+/// Completes `dir/record.mcap` from `dir/record.ring` and
+/// `dir/trajectory.ring`, rewrites `dir/trajectory.csv` from the record and,
+/// when the process did not write one, `dir/summary.json`. Idempotent.
+/// Not real-time safe.
+pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
+    toolkit::recover_dir(&ControllerRecord, dir)
 }

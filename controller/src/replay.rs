@@ -17,7 +17,7 @@ use crate::safety::SafetyConfig;
 use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::record::file::{read_record, ReadInfo};
 use omm_shared::record::{
-    ControllerCycle, PlainRecord, TrajectoryEvent, CYCLE_RECEIVED, CYCLE_SHUTDOWN,
+    decode, ControllerCycle, TrajectoryEvent, CYCLE_RECEIVED, CYCLE_SHUTDOWN,
 };
 use omm_shared::scenario::{ControllerKind, Scenario};
 use std::collections::VecDeque;
@@ -116,7 +116,7 @@ pub fn recorded_setup(
 ) -> Result<(ControllerConfig, Scenario), String> {
     let p = path.display();
     let m = &info.run.metadata;
-    if m.get("program").map(String::as_str) != Some("omm-controller") {
+    if m.get("program").map(String::as_str) != Some(crate::recorder::PROGRAM) {
         return Err(format!(
             "{p}: not a controller record (program '{}'); replay needs <out>/controller/record.mcap",
             m.get("program").map_or("?", |s| s.as_str())
@@ -187,15 +187,7 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
     // Pass 1: the run's description and the trajectory messages.
     let mut events = Vec::new();
     let info = read_record(path, |m| {
-        if m.topic == TrajectoryEvent::TOPIC {
-            let e = TrajectoryEvent::from_bytes(m.record).ok_or_else(|| {
-                format!(
-                    "{} message of {} bytes, expected {}",
-                    m.topic,
-                    m.record.len(),
-                    std::mem::size_of::<TrajectoryEvent>()
-                )
-            })?;
+        if let Some(e) = decode::<TrajectoryEvent>(&m)? {
             events.push(e);
         }
         Ok(())
@@ -252,17 +244,9 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
     };
     let mut expect = 1u64;
     read_record(path, |m| {
-        if m.topic != ControllerCycle::TOPIC {
+        let Some(c) = decode::<ControllerCycle>(&m)? else {
             return Ok(());
-        }
-        let c = ControllerCycle::from_bytes(m.record).ok_or_else(|| {
-            format!(
-                "{} message of {} bytes, expected {}",
-                m.topic,
-                m.record.len(),
-                std::mem::size_of::<ControllerCycle>()
-            )
-        })?;
+        };
         if c.seq != expect {
             return Err(format!(
                 "cycle {} follows cycle {}: the record lost cycles {}..{}, and replay needs every one",

@@ -6,13 +6,16 @@
 
 use crate::bridge::{Backend, Bridge};
 use omm_shared::abi::Command;
-use omm_shared::record::file::{Recorder, RecorderTiming, RingSource, RunInfo};
+use omm_shared::record::file::{
+    ReadInfo, RecoverReport, Recorder, RecorderTiming, RingSource, RunInfo,
+};
 use omm_shared::record::ring::{RingError, RingReader, RingWriter};
-use omm_shared::record::{PlainRecord, PlantCycle, PLANT_SAFE_STATE};
+use omm_shared::record::toolkit::{self, check_program};
+use omm_shared::record::{decode, PlantCycle, PLANT_SAFE_STATE};
 use std::path::Path;
 
 /// The MCAP record in `DIR/plant/`.
-pub const MCAP: &str = "record.mcap";
+pub const MCAP: &str = toolkit::MCAP;
 /// The ring in `DIR/plant/`.
 pub const RING: &str = "record.ring";
 /// Periods the ring holds (16.4 s at 1 kHz, 6.0 MiB).
@@ -111,21 +114,18 @@ pub struct PlantSummary {
 
 /// Reads a plant record. Not real-time safe.
 pub fn summarize(path: &Path) -> Result<PlantSummary, String> {
+    summarize_with_info(path).map(|(s, _)| s)
+}
+
+/// [`summarize`], with what the read found besides the messages.
+fn summarize_with_info(path: &Path) -> Result<(PlantSummary, ReadInfo), String> {
     let mut s = PlantSummary::default();
     let mut last_cmd: Command = Command::zeroed();
     let mut open: Option<[u64; 2]> = None;
     let info = omm_shared::record::file::read_record(path, |m| {
-        if m.topic != PlantCycle::TOPIC {
+        let Some(c) = decode::<PlantCycle>(&m)? else {
             return Ok(());
-        }
-        let c = PlantCycle::from_bytes(m.record).ok_or_else(|| {
-            format!(
-                "{} message of {} bytes, expected {}",
-                m.topic,
-                m.record.len(),
-                std::mem::size_of::<PlantCycle>()
-            )
-        })?;
+        };
         s.periods += 1;
         s.sim_time_s = c.state.sim_time_ns as f64 * 1e-9;
         if c.flags & PLANT_SAFE_STATE != 0 && c.seq > 1 {
@@ -146,48 +146,37 @@ pub fn summarize(path: &Path) -> Result<PlantSummary, String> {
     if let Some(p) = open {
         s.safe_state_periods.push(p);
     }
-    if !info
-        .run
-        .metadata
-        .get("program")
-        .is_some_and(|p| PROGRAMS.contains(&p.as_str()))
-    {
-        return Err(format!("{}: not a plant record", path.display()));
-    }
-    Ok(s)
+    check_program(path, &info, &PROGRAMS, "plant")?;
+    Ok((s, info))
 }
 
 /// What `omm record recover` did in one `plant/` folder.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct RecoveredDir {
-    /// The MCAP completion.
-    pub mcap: omm_shared::record::file::RecoverReport,
-    /// `summary.json` was written from the record.
-    pub wrote_summary: bool,
-    /// The derived counts.
-    pub summary: PlantSummary,
-}
+pub type RecoveredDir = omm_shared::record::toolkit::RecoveredDir<PlantSummary>;
 
-/// Completes `dir/record.mcap` from `dir/record.ring` and, when the process
-/// did not write one, writes `dir/summary.json`. Idempotent.
-pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
-    let mcap = dir.join(MCAP);
-    if !mcap.exists() {
-        return Err(format!(
-            "{}: no record (the plant stopped before its recorder started)",
-            mcap.display()
-        ));
+/// The plant's part in [`toolkit::recover_dir`]: its ring, its
+/// [`summarize`], and the counts a recovered `summary.json` holds.
+struct PlantRecord;
+
+impl toolkit::RecoverProgram for PlantRecord {
+    type Summary = PlantSummary;
+    const WHAT: &'static str = "plant";
+
+    fn rings(&self, dir: &Path) -> Result<Vec<Box<dyn RingSource>>, String> {
+        let ring = RingReader::<PlantCycle>::open(&dir.join(RING)).map_err(|e| e.to_string())?;
+        Ok(vec![Box::new(ring)])
     }
-    let ring = RingReader::<PlantCycle>::open(&dir.join(RING)).map_err(|e| e.to_string())?;
-    let rep = omm_shared::record::file::recover(&mcap, vec![Box::new(ring)])?;
-    let summary = summarize(&mcap)?;
-    let spath = dir.join("summary.json");
-    let own = std::fs::read_to_string(&spath)
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .is_some_and(|v| v.get("recovered_from_record").is_none());
-    if !own {
-        let v = serde_json::json!({
+
+    fn summarize(&self, _dir: &Path, mcap: &Path) -> Result<(PlantSummary, ReadInfo), String> {
+        summarize_with_info(mcap)
+    }
+
+    fn recovered_summary(
+        &self,
+        summary: &PlantSummary,
+        _info: &ReadInfo,
+        rep: &RecoverReport,
+    ) -> Result<serde_json::Value, String> {
+        Ok(serde_json::json!({
             "recovered_from_record": true,
             "stop": "killed",
             "record": rep,
@@ -196,16 +185,12 @@ pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
             "safe_state_periods": summary.safe_state_periods,
             "commands_applied": summary.commands_applied,
             "sim_time_s": summary.sim_time_s,
-        });
-        std::fs::write(
-            &spath,
-            serde_json::to_string_pretty(&v).unwrap_or_default() + "\n",
-        )
-        .map_err(|e| format!("{}: {e}", spath.display()))?;
+        }))
     }
-    Ok(RecoveredDir {
-        mcap: rep,
-        wrote_summary: !own,
-        summary,
-    })
+}
+
+/// Completes `dir/record.mcap` from `dir/record.ring` and, when the process
+/// did not write one, writes `dir/summary.json`. Idempotent.
+pub fn recover_dir(dir: &Path) -> Result<RecoveredDir, String> {
+    toolkit::recover_dir(&PlantRecord, dir)
 }

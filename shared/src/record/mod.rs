@@ -12,6 +12,9 @@
 
 pub mod file;
 pub mod ring;
+pub mod toolkit;
+
+pub use toolkit::decode;
 
 use crate::abi::{Command, PlantState, Trajectory};
 
