@@ -41,7 +41,7 @@ pub struct Args {
     /// Paced is the default: its sense-to-actuate delay is about 1/24 of
     /// realtime's (`omm bench`; the figures are in README.md and bench/RESULTS.md).
     #[arg(long, default_value = "paced",
-          value_parser = clap::builder::PossibleValuesParser::new(omm_plant::bridge::Mode::ALL.map(omm_plant::bridge::Mode::name)))]
+          value_parser = clap::builder::PossibleValuesParser::new(omm_shared::timing::TimingMode::ALL.map(omm_shared::timing::TimingMode::name)))]
     mode: String,
     /// Run length [s]: wall-clock in realtime and paced, simulated in lockstep.
     #[arg(long, default_value_t = 20.0, allow_negative_numbers = true)]

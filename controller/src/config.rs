@@ -17,44 +17,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::Path;
 
-/// Timing mode (`docs/timing.md`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum Mode {
-    /// Free-running 1 kHz loop on absolute deadlines; newest state each tick.
-    #[default]
-    Realtime,
-    /// The plant/bridge's cycle paces the loop: wake on each state event,
-    /// answer state k at once, with the realtime staleness rules (no new
-    /// state within `state_timeout_periods` ⇒ Hold).
-    Paced,
-    /// Wake on each state; answer state k with a command for k.
-    Lockstep,
-}
-
-impl Mode {
-    /// Every mode (help texts list their names).
-    pub const ALL: [Self; 3] = [Self::Realtime, Self::Paced, Self::Lockstep];
-
-    /// `"realtime"`, `"paced"` or `"lockstep"`.
-    pub fn name(&self) -> &'static str {
-        match self {
-            Self::Realtime => "realtime",
-            Self::Paced => "paced",
-            Self::Lockstep => "lockstep",
-        }
-    }
-
-    /// Parses `realtime` / `paced` / `lockstep`.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "realtime" => Some(Self::Realtime),
-            "paced" => Some(Self::Paced),
-            "lockstep" => Some(Self::Lockstep),
-            _ => None,
-        }
-    }
-}
+pub use omm_shared::timing::TimingMode;
 
 /// Plausibility limits of the state: a value beyond them puts the
 /// controller in `Hold` (`HOLD_OUT_OF_RANGE`). Set them to the robot's
@@ -292,7 +255,7 @@ pub struct ControllerConfig {
     /// 1..=64 characters of `[A-Za-z0-9_-]`. CLI `--robot`.
     pub robot: String,
     /// `"realtime"` (default), `"paced"` or `"lockstep"`. CLI `--mode`.
-    pub mode: Mode,
+    pub mode: TimingMode,
     /// `"ahc"` (default) or `"ctc"`. CLI `--controller`.
     pub controller: ControllerKind,
     /// `"paper"` (default, built in) or a scenario TOML file (gains,
@@ -301,7 +264,8 @@ pub struct ControllerConfig {
     /// `"scenario"` (default: the scenario's trajectory) or `"trajectory"`
     /// (messages on `omm/<robot>/trajectory`). CLI `--reference`.
     pub reference: Reference,
-    /// Loop period [ns] (default 1_000_000 = 1 kHz); 100_000..=100_000_000.
+    /// Loop period [ns] (default 1_000_000 = 1 kHz); 100_000..=100_000_000
+    /// (`omm_shared::timing`).
     pub period_ns: u64,
     /// Run length [s]; 0 = until SIGINT/SIGTERM (default 0); 0..=1e7.
     /// Realtime: wall-clock time. Lockstep: `duration_s / period` states answered.
@@ -355,7 +319,7 @@ impl Default for ControllerConfig {
     fn default() -> Self {
         Self {
             robot: DEFAULT_ROBOT.to_string(),
-            mode: Mode::Realtime,
+            mode: TimingMode::Realtime,
             controller: ControllerKind::Ahc,
             scenario: "paper".to_string(),
             reference: Reference::Scenario,
@@ -510,7 +474,13 @@ impl ControllerConfig {
                 "must be \"paper\" or a scenario file".into(),
             ));
         }
-        int_range("period_ns", self.period_ns, 100_000, 100_000_000, "ns")?;
+        int_range(
+            "period_ns",
+            self.period_ns,
+            omm_shared::timing::PERIOD_NS_MIN,
+            omm_shared::timing::PERIOD_NS_MAX,
+            "ns",
+        )?;
         if !(self.duration_s.is_finite() && (0.0..=1e7).contains(&self.duration_s)) {
             return Err(field_err(
                 "duration_s",
@@ -620,8 +590,8 @@ impl ControllerConfig {
     /// and paced mode, `lockstep_timeout_ms` in lockstep mode.
     pub fn state_timeout_ns(&self) -> u64 {
         match self.mode {
-            Mode::Realtime | Mode::Paced => u64::from(self.state_timeout_periods) * self.period_ns,
-            Mode::Lockstep => self.lockstep_timeout_ms * 1_000_000,
+            TimingMode::Realtime | TimingMode::Paced => u64::from(self.state_timeout_periods) * self.period_ns,
+            TimingMode::Lockstep => self.lockstep_timeout_ms * 1_000_000,
         }
     }
 

@@ -26,10 +26,10 @@
 
 use clap::Parser;
 use omm_controller::alloc_count::{self, CountingAlloc};
-use omm_controller::config::{ConfigError, ControllerConfig, Mode, Reference};
+use omm_controller::config::{ConfigError, ControllerConfig, Reference, TimingMode};
 use omm_controller::recorder::{self, CycleRecorder};
 use omm_controller::runtime::{
-    metric, Controller, IpcPorts, LoopConfig, LoopMode, MonotonicClock, RunReport, StopReason,
+    metric, Controller, IpcPorts, LoopConfig, MonotonicClock, RunReport, StopReason,
 };
 use omm_controller::safety::SafetyConfig;
 use omm_controller::telemetry::{self, PublisherStats, StatusSlot};
@@ -89,7 +89,7 @@ struct Cli {
     /// `realtime`, `paced` (the plant/bridge's cycle paces the loop) or
     /// `lockstep` [default: realtime].
     #[arg(long, value_name = "MODE",
-          value_parser = clap::builder::PossibleValuesParser::new(Mode::ALL.map(|m| m.name())))]
+          value_parser = clap::builder::PossibleValuesParser::new(TimingMode::ALL.map(|m| m.name())))]
     mode: Option<String>,
     /// `scenario` (the scenario's trajectory) or `trajectory` (messages on
     /// omm/<robot>/trajectory) [default: scenario].
@@ -189,7 +189,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
         })?;
     }
     if let Some(m) = &cli.mode {
-        cfg.mode = Mode::parse(m).ok_or_else(|| {
+        cfg.mode = TimingMode::parse(m).ok_or_else(|| {
             cli_error(
                 "mode",
                 "--mode",
@@ -482,8 +482,8 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
     // answers at most as many, and stops after N periods of wall time from
     // its first state (a plant that skipped periods publishes fewer).
     let max_periods = match cfg.mode {
-        Mode::Lockstep | Mode::Paced => cfg.duration_periods().map(|n| n + 1),
-        Mode::Realtime => cfg.duration_periods(),
+        TimingMode::Lockstep | TimingMode::Paced => cfg.duration_periods().map(|n| n + 1),
+        TimingMode::Realtime => cfg.duration_periods(),
     };
     // Bounded for any duration: with the recorder on, trajectory.csv comes
     // from the record and this in-memory log is not used.
@@ -493,11 +493,7 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
         cfg.log.ring_rows
     };
     LoopConfig {
-        mode: match cfg.mode {
-            Mode::Realtime => LoopMode::Realtime,
-            Mode::Paced => LoopMode::Paced,
-            Mode::Lockstep => LoopMode::Lockstep,
-        },
+        mode: cfg.mode,
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,

@@ -10,9 +10,9 @@
 //! It works the same on realtime runs (with their Holds, re-arms and
 //! repeated commands) as on lockstep and paced runs.
 
-use crate::config::{ControllerConfig, Mode, Reference};
+use crate::config::{ControllerConfig, Reference};
 use crate::law::{ArmLaw, LawConfig};
-use crate::runtime::{Clock, Controller, LoopConfig, LoopMode, Ports};
+use crate::runtime::{Clock, Controller, LoopConfig, Ports};
 use crate::safety::SafetyConfig;
 use omm_shared::abi::{Command, ControllerStatus, PlantState, Trajectory};
 use omm_shared::record::file::{read_record, ReadInfo};
@@ -200,13 +200,8 @@ pub fn replay(path: &Path, opts: &ReplayOptions) -> Result<ReplayReport, String>
     let law_cfg = LawConfig::new(kind, &scenario.controller, &scenario.trajectory, period_s)
         .map_err(|e| format!("{p}: scenario: {e}"))?;
     let law = ArmLaw::new(law_cfg).map_err(|e| format!("{p}: scenario: {e}"))?;
-    let mode = match cfg.mode {
-        Mode::Realtime => LoopMode::Realtime,
-        Mode::Paced => LoopMode::Paced,
-        Mode::Lockstep => LoopMode::Lockstep,
-    };
     let loop_cfg = LoopConfig {
-        mode,
+        mode: cfg.mode,
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,

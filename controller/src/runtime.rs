@@ -199,23 +199,13 @@ impl Ports for IpcPorts {
 /// subscriber has a publisher to set up [ns].
 pub const KEEPER_RECHECK_NS: u64 = 100_000;
 
-/// Timing mode of a run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum LoopMode {
-    /// Absolute deadlines, newest state each tick.
-    Realtime,
-    /// Wake on each state; a period without one is a cycle without a state
-    /// (realtime staleness rules).
-    Paced,
-    /// Wake on each state; wait up to the lockstep timeout.
-    Lockstep,
-}
+use omm_shared::timing::TimingMode;
 
 /// Parameters of the loop (built from the configuration before the loop).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopConfig {
     /// Timing mode.
-    pub mode: LoopMode,
+    pub mode: TimingMode,
     /// Period [ns].
     pub period_ns: u64,
     /// `valid_until_ns − stamp_ns` [ns].
@@ -1012,7 +1002,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         let c = ControllerCycle {
             seq: 0,
             t_read_ns,
-            wake_ns: if self.cfg.mode == LoopMode::Realtime {
+            wake_ns: if self.cfg.mode == TimingMode::Realtime {
                 self.wake_last_ns
             } else {
                 t_read_ns
@@ -1177,7 +1167,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     ///
     /// Real-time safe: no allocation, no lock, no formatting.
     pub fn run_lockstep(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
-        self.run_on_states(stop, LoopMode::Lockstep)
+        self.run_on_states(stop, TimingMode::Lockstep)
     }
 
     /// Paced loop until `stop()`, the configured number of states, or that
@@ -1186,14 +1176,14 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     ///
     /// Real-time safe: no allocation, no lock, no formatting.
     pub fn run_paced(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
-        self.run_on_states(stop, LoopMode::Paced)
+        self.run_on_states(stop, TimingMode::Paced)
     }
 
     /// The state-driven loop of lockstep and paced mode (they differ in how
     /// long they wait for a state and in the wall-time bound).
-    fn run_on_states(&mut self, stop: &dyn Fn() -> bool, mode: LoopMode) -> StopReason {
+    fn run_on_states(&mut self, stop: &dyn Fn() -> bool, mode: TimingMode) -> StopReason {
         self.begin();
-        let paced = mode == LoopMode::Paced;
+        let paced = mode == TimingMode::Paced;
         let wait = if paced {
             self.cfg.period_ns
         } else {
@@ -1265,9 +1255,9 @@ impl<P: Ports, C: Clock> Controller<P, C> {
     /// Runs the configured mode.
     pub fn run(&mut self, stop: &dyn Fn() -> bool) -> StopReason {
         match self.cfg.mode {
-            LoopMode::Realtime => self.run_realtime(stop),
-            LoopMode::Paced => self.run_paced(stop),
-            LoopMode::Lockstep => self.run_lockstep(stop),
+            TimingMode::Realtime => self.run_realtime(stop),
+            TimingMode::Paced => self.run_paced(stop),
+            TimingMode::Lockstep => self.run_lockstep(stop),
         }
     }
 
@@ -1420,7 +1410,7 @@ mod tests {
         p
     }
 
-    fn controller(mode: LoopMode, max: Option<u64>) -> Controller<FakePorts, FakeClock> {
+    fn controller(mode: TimingMode, max: Option<u64>) -> Controller<FakePorts, FakeClock> {
         let s = Scenario::paper();
         let law = ArmLaw::new(
             LawConfig::new(ControllerKind::Ahc, &s.controller, &s.trajectory, 1e-3).unwrap(),
@@ -1459,7 +1449,7 @@ mod tests {
 
     #[test]
     fn realtime_runs_holds_when_the_plant_stops_and_rearms() {
-        let mut c = controller(LoopMode::Realtime, Some(400));
+        let mut c = controller(TimingMode::Realtime, Some(400));
         let t0 = 1_000 * MS;
         // States every ms for 200 ms, a 100 ms silence, then states again.
         let mut seq = 0;
@@ -1517,7 +1507,7 @@ mod tests {
 
     #[test]
     fn realtime_skips_missed_periods_without_bursting() {
-        let mut c = controller(LoopMode::Realtime, Some(100));
+        let mut c = controller(TimingMode::Realtime, Some(100));
         let clock = c.clock_mut().clone();
         let stall = clock.clone();
         // The cycle that woke at 1010 ms ends at 1013.5 ms: it is late for
@@ -1548,7 +1538,7 @@ mod tests {
 
     #[test]
     fn lockstep_answers_every_state_and_holds_on_timeout() {
-        let mut c = controller(LoopMode::Lockstep, Some(60));
+        let mut c = controller(TimingMode::Lockstep, Some(60));
         let t0 = 1_000 * MS;
         for k in 1..=30u64 {
             let t = t0 + k * 100_000;
@@ -1587,7 +1577,7 @@ mod tests {
 
     #[test]
     fn nan_state_holds_then_rearms_and_shutdown_holds() {
-        let mut c = controller(LoopMode::Lockstep, Some(40));
+        let mut c = controller(TimingMode::Lockstep, Some(40));
         let t0 = 1_000 * MS;
         for k in 1..=40u64 {
             let t = t0 + k * 100_000;
@@ -1619,7 +1609,7 @@ mod tests {
 
     #[test]
     fn paced_answers_each_state_at_once_and_holds_when_states_stop() {
-        let mut c = controller(LoopMode::Paced, Some(1_000));
+        let mut c = controller(TimingMode::Paced, Some(1_000));
         let t0 = 1_000 * MS;
         // States every period for 100 periods, 20 periods of silence, then 100 more.
         let mut stamps = Vec::new();
@@ -1668,7 +1658,7 @@ mod tests {
 
     #[test]
     fn paced_stops_after_the_duration_of_wall_time_from_the_first_state() {
-        let mut c = controller(LoopMode::Paced, Some(50));
+        let mut c = controller(TimingMode::Paced, Some(50));
         let t0 = 1_000 * MS;
         // A plant that publishes only every other period: 25 states in 50 ms.
         for k in 0..40u64 {
@@ -1686,7 +1676,7 @@ mod tests {
 
     #[test]
     fn a_non_finite_law_output_resets_the_learned_weights() {
-        let mut c = controller(LoopMode::Lockstep, Some(200));
+        let mut c = controller(TimingMode::Lockstep, Some(200));
         let t0 = 1_000 * MS;
         for k in 1..=200u64 {
             let t = t0 + k * 100_000;

@@ -697,8 +697,8 @@ def parse_args(argv):
         validate_robot_name(a.robot)
     except ValueError as e:
         p.error(f"--robot: {e}")
-    if not 10 <= a.period_us <= 100_000:
-        p.error(f"--period-us: {a.period_us} must be in 10..=100000")
+    if not 100 <= a.period_us <= 100_000:
+        p.error(f"--period-us: {a.period_us} must be in 100..=100000 (the period bounds of omm-controller and omm-plant)")
     if not 1 <= a.deadline_us < a.period_us:
         p.error(f"--deadline-us: {a.deadline_us} must be in [1, {a.period_us}) µs (inside the period)")
     if a.duration is not None and not (math.isfinite(a.duration) and a.duration > 0):

@@ -34,7 +34,7 @@
 //! All four run inside the 1 kHz loop: no allocation, no lock, no blocking
 //! call longer than a fraction of the period, no logging.
 
-use omm_plant::bridge::{self, Backend, Bridge, BridgeConfig, Mode};
+use omm_plant::bridge::{self, Backend, Bridge, BridgeConfig, TimingMode};
 use omm_plant::Actuation;
 use omm_shared::abi::{PlantState, STATUS_ACTUATOR_FAULT, STATUS_ESTOP};
 use omm_shared::ipc::monotonic_ns;
@@ -250,7 +250,7 @@ fn main() -> ExitCode {
 
     // Hardware runs in realtime mode: lockstep would need a device that
     // waits for the controller, which motors do not.
-    let mut cfg = BridgeConfig::new(&robot, Mode::Realtime);
+    let mut cfg = BridgeConfig::new(&robot, TimingMode::Realtime);
     cfg.duration_ns = duration.map(|d| (d * 1e9) as u64);
 
     let bus = match drives::Bus::open("eth0", [1.0, 1.0, 1.0]) {

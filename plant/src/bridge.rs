@@ -11,7 +11,7 @@
 //! process is then:
 //!
 //! ```no_run
-//! # use omm_plant::bridge::{Backend, Bridge, BridgeConfig, Mode, write_outputs};
+//! # use omm_plant::bridge::{Backend, Bridge, BridgeConfig, TimingMode, write_outputs};
 //! # use omm_plant::Actuation;
 //! # use omm_shared::abi::PlantState;
 //! # struct MyRobot;
@@ -24,7 +24,7 @@
 //!
 //! fn main() -> Result<(), Box<dyn std::error::Error>> {
 //!     rt::install_stop_handler()?;
-//!     let bridge = Bridge::new(BridgeConfig::new("robot0", Mode::Realtime), open_drives())?;
+//!     let bridge = Bridge::new(BridgeConfig::new("robot0", TimingMode::Realtime), open_drives())?;
 //!     for w in rt::setup_thread(&rt::RtRequest::default()).warnings() {
 //!         eprintln!("{w}");
 //!     }
@@ -62,13 +62,13 @@
 //!
 //! # Modes
 //!
-//! * [`Mode::Realtime`]: free-runs on absolute deadlines
+//! * [`TimingMode::Realtime`]: free-runs on absolute deadlines
 //!   ([`rt::sleep_until`]); a late wake-up skips the missed periods and counts
 //!   them as overruns (it never bursts to catch up). The backend advances one
 //!   period per executed tick, so after overruns the simulated clock lags the
 //!   wall clock by `overruns × period`. The newest command stays in force
 //!   until its `valid_until_ns`.
-//! * [`Mode::Lockstep`]: publishes state `k`, then waits (`ppoll` on the
+//! * [`TimingMode::Lockstep`]: publishes state `k`, then waits (`ppoll` on the
 //!   command event) for the command with `state_seq == k`, discarding older
 //!   ones. Without an answer within `lockstep_timeout_ns` (wall clock) it
 //!   applies the safe state for that step and counts a lockstep timeout.
@@ -89,7 +89,7 @@
 //!   timeout: the step at its end is taken in the safe state (zeros
 //!   written, a lockstep timeout counted) before the pause, so the drives
 //!   never keep a `Run` set-point while nobody controls them.
-//! * [`Mode::Paced`]: free-runs on absolute deadlines like realtime, and
+//! * [`TimingMode::Paced`]: free-runs on absolute deadlines like realtime, and
 //!   acts on the state of the same period: sense → controller → actuate
 //!   inside one period, as a motor-driver bus cycle does. A period whose
 //!   answer misses `deadline_ns` counts in `late_answers` (a controller was
@@ -255,41 +255,7 @@ impl Backend for SimBackend {
     }
 }
 
-/// Timing mode (`docs/timing.md`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Mode {
-    /// Free-run at the period on absolute deadlines.
-    Realtime,
-    /// Free-run at the period; publish state k, wait for its command until
-    /// the deadline, apply it in the same period.
-    Paced,
-    /// Publish state k, wait for the command for state k, step.
-    Lockstep,
-}
-
-impl Mode {
-    /// Every mode (help texts list their names).
-    pub const ALL: [Self; 3] = [Self::Realtime, Self::Paced, Self::Lockstep];
-
-    /// `realtime`, `paced` or `lockstep`.
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "realtime" => Some(Self::Realtime),
-            "paced" => Some(Self::Paced),
-            "lockstep" => Some(Self::Lockstep),
-            _ => None,
-        }
-    }
-
-    /// The name used on the command line and in summaries.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Realtime => "realtime",
-            Self::Paced => "paced",
-            Self::Lockstep => "lockstep",
-        }
-    }
-}
+pub use omm_shared::timing::TimingMode;
 
 /// Run-time parameters of a bridge.
 #[derive(Debug, Clone, PartialEq)]
@@ -297,8 +263,9 @@ pub struct BridgeConfig {
     /// Robot name in the service names `omm/<robot>/…` (default `robot0`).
     pub robot: String,
     /// Timing mode (default realtime).
-    pub mode: Mode,
-    /// Period [ns] (default 1_000_000); 10_000..=100_000_000.
+    pub mode: TimingMode,
+    /// Period [ns] (default 1_000_000); 100_000..=100_000_000
+    /// (`omm_shared::timing`).
     pub period_ns: u64,
     /// Run length [ns]: wall time in realtime, simulated time in lockstep;
     /// `None` (default): until the stop flag is raised.
@@ -324,7 +291,7 @@ pub const DEFAULT_DEADLINE_NS: u64 = 500_000;
 
 impl BridgeConfig {
     /// The defaults for `robot`.
-    pub fn new(robot: &str, mode: Mode) -> Self {
+    pub fn new(robot: &str, mode: TimingMode) -> Self {
         Self {
             robot: robot.to_string(),
             mode,
@@ -340,17 +307,10 @@ impl BridgeConfig {
     pub fn validate(&self) -> Result<(), BridgeError> {
         omm_shared::abi::validate_robot_name(&self.robot)
             .map_err(|m| BridgeError::Config(format!("robot: {m}")))?;
-        if !(10_000..=100_000_000).contains(&self.period_ns) {
-            return Err(BridgeError::Config(format!(
-                "period_ns = {} must be in 10000..=100000000",
-                self.period_ns
-            )));
-        }
-        if self.mode == Mode::Paced && !(1_000..self.period_ns).contains(&self.deadline_ns) {
-            return Err(BridgeError::Config(format!(
-                "deadline_ns = {} must be in 1000..{} (inside the period)",
-                self.deadline_ns, self.period_ns
-            )));
+        let timing = |e: omm_shared::timing::TimingError| BridgeError::Config(e.to_string());
+        omm_shared::timing::check_period_ns(self.period_ns).map_err(timing)?;
+        if self.mode == TimingMode::Paced {
+            omm_shared::timing::check_deadline_ns(self.deadline_ns, self.period_ns).map_err(timing)?;
         }
         if self.lockstep_timeout_ns < 1_000 {
             return Err(BridgeError::Config(format!(
@@ -567,7 +527,7 @@ pub struct BridgeStats {
 #[derive(Debug)]
 pub struct BridgeReport {
     /// Mode of the run.
-    pub mode: Mode,
+    pub mode: TimingMode,
     /// Robot name.
     pub robot: String,
     /// Period [ns].
@@ -800,9 +760,9 @@ impl<B: Backend> Bridge<B> {
     pub fn run(mut self, stop: &impl Fn() -> bool) -> BridgeReport {
         let t0 = monotonic_ns();
         match self.cfg.mode {
-            Mode::Realtime => self.run_realtime(stop),
-            Mode::Paced => self.run_paced(stop),
-            Mode::Lockstep => self.run_lockstep(stop),
+            TimingMode::Realtime => self.run_realtime(stop),
+            TimingMode::Paced => self.run_paced(stop),
+            TimingMode::Lockstep => self.run_lockstep(stop),
         }
         self.alloc.stop();
         let wall_ns = monotonic_ns().saturating_sub(t0);

@@ -7,7 +7,7 @@ pub mod cli;
 pub mod recorder;
 pub mod sim;
 
-pub use bridge::{Backend, Bridge, BridgeConfig, Mode, SimBackend};
+pub use bridge::{Backend, Bridge, BridgeConfig, SimBackend, TimingMode};
 
 /// Text `omm-plant` prints on its start-up line once its services are open
 /// (`plant/src/main.rs`); launchers (`omm run`, `omm bench`) wait for it

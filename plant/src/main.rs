@@ -18,7 +18,7 @@
 //! start-up or at run time (IPC, I/O): exit status 1.
 
 use clap::Parser;
-use omm_plant::bridge::{self, Bridge, BridgeConfig, Mode, SimBackend};
+use omm_plant::bridge::{self, Bridge, BridgeConfig, SimBackend, TimingMode};
 use omm_plant::recorder;
 use omm_shared::alloc_count::CountingAlloc;
 use omm_shared::record::file::RunInfo;
@@ -48,7 +48,7 @@ struct Args {
     /// for the answer to its state and applies it in the same period) or
     /// `lockstep` (one step per command).
     #[arg(long, default_value = "realtime",
-          value_parser = clap::builder::PossibleValuesParser::new(Mode::ALL.map(Mode::name)))]
+          value_parser = clap::builder::PossibleValuesParser::new(TimingMode::ALL.map(TimingMode::name)))]
     mode: String,
     /// Paced: deadline inside the period for the answer to its state [µs]
     /// (later answers count as late; the last command stays in force while valid).
@@ -96,7 +96,7 @@ fn main() -> ExitCode {
         Ok(a) => a,
         Err(code) => return code,
     };
-    let Some(mode) = Mode::parse(&args.mode) else {
+    let Some(mode) = TimingMode::parse(&args.mode) else {
         return usage(format!(
             "--mode: '{}' is not one of realtime, paced, lockstep",
             args.mode

@@ -49,6 +49,9 @@ pub fn create_threadsafe_node(name: &str, cfg: &Config) -> Result<Node<IpcThread
 /// An iceoryx2 node (re-exported so that users of this module need no
 /// direct iceoryx2 dependency).
 pub use iceoryx2::prelude::Node;
+/// The clock of every `*_ns` ABI field; defined in [`crate::rt`] beside
+/// [`crate::rt::Pacer`], re-exported here for the ports' users.
+pub use crate::rt::monotonic_ns;
 
 type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;
@@ -784,18 +787,6 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
         }
         got
     }
-}
-
-/// `CLOCK_MONOTONIC` now [ns] (the time base of every `*_ns` ABI field).
-#[inline]
-pub fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: valid out-pointer.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 #[cfg(test)]

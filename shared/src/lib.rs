@@ -19,6 +19,7 @@ pub mod rt;
 pub mod scenario;
 pub mod stages;
 pub mod strict;
+pub mod timing;
 pub mod trajlog;
 pub mod trust;
 

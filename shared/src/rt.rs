@@ -464,6 +464,18 @@ pub fn setup_thread(req: &RtRequest) -> RtReport {
     }
 }
 
+/// `CLOCK_MONOTONIC` now [ns] (the time base of every `*_ns` ABI field).
+#[inline]
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
 /// Sleeps until the absolute `CLOCK_MONOTONIC` instant `abs_ns`
 /// (`clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)`), resuming after
 /// signals (`EINTR`). Returns at once when `abs_ns` has passed.
@@ -721,9 +733,9 @@ mod tests {
 
     #[test]
     fn sleep_until_reaches_the_deadline() {
-        let t0 = crate::ipc::monotonic_ns();
+        let t0 = monotonic_ns();
         sleep_until(t0 + 2_000_000);
-        assert!(crate::ipc::monotonic_ns() >= t0 + 2_000_000);
+        assert!(monotonic_ns() >= t0 + 2_000_000);
         sleep_until(t0); // in the past: returns at once
     }
 

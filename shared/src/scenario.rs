@@ -881,7 +881,8 @@ impl PlantSpec {
 pub struct Scenario {
     /// Name used in reports.
     pub name: String,
-    /// Control period [s] (default 0.001); finite, 1e-5..=0.1.
+    /// Control period [s] (default 0.001); finite, 1e-4..=0.1
+    /// (`crate::timing`).
     #[serde(default = "Scenario::default_period")]
     pub period_s: f64,
     /// Default run length [s] (default 30); finite, > 0.
@@ -1011,7 +1012,13 @@ impl Scenario {
                 ))
             }
         };
-        range("period_s", self.period_s, 1e-5, 0.1, "s")?;
+        range(
+            "period_s",
+            self.period_s,
+            crate::timing::PERIOD_S_MIN,
+            crate::timing::PERIOD_S_MAX,
+            "s",
+        )?;
         range("duration_s", self.duration_s, 1e-3, 1e7, "s")?;
         range("settle_s", self.settle_s, 0.0, 1e7, "s")?;
         for (i, v) in self.initial.q.iter().enumerate() {

@@ -10,7 +10,7 @@
 use super::hist::{new_hist, Hist};
 use omm_controller::recorder::CycleRecorder;
 use omm_controller::replay::{replay, ReplayOptions};
-use omm_controller::runtime::{Controller, LoopConfig, LoopMode, MonotonicClock, Ports};
+use omm_controller::runtime::{Controller, LoopConfig, MonotonicClock, Ports};
 use omm_controller::safety::SafetyConfig;
 use omm_controller::{ArmLaw, LawConfig};
 use omm_plant::{Actuation, SimPlant};
@@ -63,7 +63,7 @@ impl Loop {
             NullPorts,
             MonotonicClock,
             LoopConfig {
-                mode: LoopMode::Lockstep,
+                mode: omm_shared::timing::TimingMode::Lockstep,
                 period_ns: 1_000_000,
                 command_validity_ns: 3_000_000,
                 lockstep_timeout_ns: 1_000_000_000,
@@ -146,7 +146,7 @@ pub fn measure(dir: &Path, windows: usize, n: usize) -> Result<RecordCost, Strin
     let rec = CycleRecorder::create(&rdir, 16_384, 16).map_err(|e| e.to_string())?;
     // The configuration replay rebuilds the loop above from.
     let cfg = omm_controller::config::ControllerConfig {
-        mode: omm_controller::config::Mode::Lockstep,
+        mode: omm_shared::timing::TimingMode::Lockstep,
         lockstep_timeout_ms: 1000,
         rearm_good_states: 10,
         ..Default::default()

@@ -105,7 +105,7 @@ typedef struct omm_bridge_config {
     uint32_t mode;
     /** Robot name in omm/<robot>/..., 1..=64 of [A-Za-z0-9_-]; NULL (default) = "robot0". */
     const char *robot;
-    /** Period [ns] (default 1000000); 10000..=100000000. */
+    /** Period [ns] (default 1000000); 100000..=100000000. */
     uint64_t period_ns;
     /** Paced: the latest instant after the start of a period at which the
      *  command for that period's state is still applied [ns]; 0 (default) =

@@ -6,7 +6,7 @@
 
 use crate::{c_str, guard, Error, OMM_BRIDGE_ERR_INVALID_ARGUMENT, OMM_BRIDGE_OK};
 use omm_plant::bridge::{
-    write_outputs, Backend, Bridge, BridgeConfig, BridgeReport, BridgeStats, Mode,
+    write_outputs, Backend, Bridge, BridgeConfig, BridgeReport, BridgeStats, TimingMode,
 };
 use omm_plant::{recorder, Actuation};
 use omm_shared::abi::PlantState;
@@ -36,7 +36,7 @@ pub struct Config {
     pub mode: u32,
     /// Robot name, NUL-terminated, 1..=64 of `[A-Za-z0-9_-]`; NULL = `robot0`.
     pub robot: *const c_char,
-    /// Period [ns] (default 1_000_000); 10_000..=100_000_000.
+    /// Period [ns] (default 1_000_000); 100_000..=100_000_000.
     pub period_ns: u64,
     /// Paced: the latest instant after the start of a period at which the
     /// command for that period's state is still applied [ns]; 0 = the
@@ -232,7 +232,7 @@ pub struct Report {
 
 /// The defaults of every field (see [`Config`]).
 pub fn default_config() -> Config {
-    let d = BridgeConfig::new(omm_shared::abi::DEFAULT_ROBOT, Mode::Realtime);
+    let d = BridgeConfig::new(omm_shared::abi::DEFAULT_ROBOT, TimingMode::Realtime);
     Config {
         struct_size: size_of::<Config>() as u32,
         mode: OMM_BRIDGE_MODE_REALTIME,
@@ -250,11 +250,11 @@ pub fn default_config() -> Config {
 }
 
 /// `mode` as a runtime mode; the error names the field and the valid values.
-pub fn mode_of(mode: u32) -> Result<Mode, Error> {
+pub fn mode_of(mode: u32) -> Result<TimingMode, Error> {
     match mode {
-        OMM_BRIDGE_MODE_REALTIME => Ok(Mode::Realtime),
-        OMM_BRIDGE_MODE_LOCKSTEP => Ok(Mode::Lockstep),
-        OMM_BRIDGE_MODE_PACED => Ok(Mode::Paced),
+        OMM_BRIDGE_MODE_REALTIME => Ok(TimingMode::Realtime),
+        OMM_BRIDGE_MODE_LOCKSTEP => Ok(TimingMode::Lockstep),
+        OMM_BRIDGE_MODE_PACED => Ok(TimingMode::Paced),
         m => Err(Error::config(format!(
             "mode = {m} is not one of OMM_BRIDGE_MODE_REALTIME (0), OMM_BRIDGE_MODE_PACED (1), \
              OMM_BRIDGE_MODE_LOCKSTEP (2)"
@@ -263,11 +263,11 @@ pub fn mode_of(mode: u32) -> Result<Mode, Error> {
 }
 
 /// The `OMM_BRIDGE_MODE_*` value of a runtime mode.
-pub fn mode_code(mode: Mode) -> u32 {
+pub fn mode_code(mode: TimingMode) -> u32 {
     match mode {
-        Mode::Realtime => OMM_BRIDGE_MODE_REALTIME,
-        Mode::Lockstep => OMM_BRIDGE_MODE_LOCKSTEP,
-        Mode::Paced => OMM_BRIDGE_MODE_PACED,
+        TimingMode::Realtime => OMM_BRIDGE_MODE_REALTIME,
+        TimingMode::Lockstep => OMM_BRIDGE_MODE_LOCKSTEP,
+        TimingMode::Paced => OMM_BRIDGE_MODE_PACED,
     }
 }
 
@@ -585,7 +585,7 @@ mod tests {
         // SAFETY: NULL strings.
         let c = unsafe { check_config(&d) }.unwrap();
         assert_eq!(c.bridge.robot, "robot0");
-        assert_eq!(c.bridge.mode, Mode::Realtime);
+        assert_eq!(c.bridge.mode, TimingMode::Realtime);
         assert_eq!(c.bridge.duration_ns, None);
         let bad = |f: &dyn Fn(&mut Config), needle: &str, code: c_int| {
             let mut c = default_config();
@@ -616,9 +616,9 @@ mod tests {
     #[test]
     fn modes_map_both_ways_and_paced_takes_the_deadline() {
         for (code, mode) in [
-            (OMM_BRIDGE_MODE_REALTIME, Mode::Realtime),
-            (OMM_BRIDGE_MODE_PACED, Mode::Paced),
-            (OMM_BRIDGE_MODE_LOCKSTEP, Mode::Lockstep),
+            (OMM_BRIDGE_MODE_REALTIME, TimingMode::Realtime),
+            (OMM_BRIDGE_MODE_PACED, TimingMode::Paced),
+            (OMM_BRIDGE_MODE_LOCKSTEP, TimingMode::Lockstep),
         ] {
             assert_eq!(mode_of(code).unwrap(), mode);
             assert_eq!(mode_code(mode), code);
