@@ -19,8 +19,8 @@ use crate::cli::CliError;
 use omm_bench::holds::hold_reason_text;
 use omm_shared::abi::{
     qos, state_service, status_service, ControllerStatus, PlantState, CONTROLLER_AHC,
-    CONTROLLER_CTC, CONTROLLER_TDE, MODE_RUN, REFERENCE_TRAJECTORY, STATUS_ACTUATOR_FAULT,
-    STATUS_ESTOP, STATUS_SAFE_STATE, STATUS_SIMULATED,
+    CONTROLLER_AHC_TDE, CONTROLLER_CTC, CONTROLLER_TDE, MODE_RUN, REFERENCE_TRAJECTORY,
+    STATUS_ACTUATOR_FAULT, STATUS_ESTOP, STATUS_SAFE_STATE, STATUS_SIMULATED,
 };
 use omm_shared::ipc::{self, Channel, Ipc, Node, Receiver};
 use std::collections::VecDeque;
@@ -359,6 +359,7 @@ fn controller_name(c: u32) -> &'static str {
         CONTROLLER_AHC => "AHC",
         CONTROLLER_CTC => "CTC",
         CONTROLLER_TDE => "TDE",
+        CONTROLLER_AHC_TDE => "AHC-TDE",
         _ => "?",
     }
 }

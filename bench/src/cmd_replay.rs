@@ -18,7 +18,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     scenario: Option<String>,
     /// Replay with this controller instead of the recorded one.
-    #[arg(long, value_name = "ahc|ctc|tde")]
+    #[arg(long, value_name = "ahc|ctc|tde|ahc-tde")]
     controller: Option<String>,
 }
 
@@ -30,7 +30,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     };
     let controller = match &args.controller {
         Some(c) => Some(ControllerKind::parse(c).ok_or_else(|| {
-            CliError::arg("--controller", format!("'{c}' must be ahc, ctc or tde"))
+            CliError::arg(
+                "--controller",
+                format!("'{c}' must be one of {}", ControllerKind::NAMES),
+            )
         })?),
         None => None,
     };

@@ -376,7 +376,11 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let kind = ControllerKind::parse(&args.controller).ok_or_else(|| {
         CliError::arg(
             "--controller",
-            format!("'{}' is not one of ahc, ctc", args.controller),
+            format!(
+                "'{}' is not one of {}",
+                args.controller,
+                ControllerKind::NAMES
+            ),
         )
     })?;
     if !matches!(args.mode.as_str(), "realtime" | "paced" | "lockstep") {

@@ -14,7 +14,7 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc`, `ctc`, `tde`, `both` (AHC and CTC) or `all` (CTC, TDE, AHC).
+    /// `ahc`, `ctc`, `tde`, `ahc-tde`, `both` (AHC and CTC) or `all` (CTC, TDE, AHC, AHC-TDE).
     #[arg(long, default_value = "both")]
     controller: String,
     /// Simulated time [s] (default: the scenario's `duration_s`).
@@ -50,7 +50,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         s => vec![ControllerKind::parse(s).ok_or_else(|| {
             CliError::arg(
                 "--controller",
-                format!("'{s}' is not one of ahc, ctc, tde, both, all"),
+                format!("'{s}' is not one of {}, both, all", ControllerKind::NAMES),
             )
         })?],
     };
@@ -68,6 +68,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         .map_err(|e| CliError::arg("--out", format!("{}: {e}", args.out.display())))?;
 
     let mut results = Vec::new();
+    let mut torques = Vec::new();
     let mut all_rows: Vec<(&str, Vec<Row>)> = Vec::new();
     let mut summary = serde_json::Map::new();
     let mut sim_seconds = 0.0;
@@ -85,7 +86,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         let pb = omm_bench::progress::line((duration * 10.0).round() as u64, "{bar:24} {msg}");
         let t0 = Instant::now();
         let mut next_update = 0.0;
-        let tracking = simrun::run(&scenario, &opts, |r| {
+        let result = simrun::run_full(&scenario, &opts, |r| {
             rows.push(*r);
             if let Some(pb) = pb.as_ref().filter(|_| r.t >= next_update) {
                 next_update = r.t + 0.1;
@@ -94,6 +95,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             }
         })
         .map_err(|e| CliError::arg("--scenario", e))?;
+        let tracking = result.tracking;
         let elapsed = t0.elapsed().as_secs_f64();
         if pb.is_some() {
             omm_bench::progress::finish(pb);
@@ -109,10 +111,13 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
             .map_err(|e| CliError::arg("--out", format!("{}: {e}", dir.display())))?;
         omm_bench::report::write_csv(&dir.join("trajectory.csv"), &rows).map_err(CliError::msg)?;
         let mut entry = omm_bench::report::tracking_json(&tracking);
+        entry["tau_rms"] = serde_json::json!(result.torque.tau_rms);
+        entry["dtau_rms"] = serde_json::json!(result.torque.dtau_rms);
         entry["wall_s"] = serde_json::json!(elapsed);
         entry["speed_x_realtime"] = serde_json::json!(duration / elapsed);
         summary.insert(name.to_string(), entry);
         results.push((name, tracking));
+        torques.push((name, result.torque));
         all_rows.push((name, rows));
     }
     summary.insert("scenario".into(), serde_json::json!(scenario.name));
@@ -136,6 +141,21 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
         scenario.name
     );
     print!("{}", omm_bench::report::tracking_table(&results));
+    println!(
+        "arm torque over t ≥ {} s [N·m] (Δτ: change per period)",
+        scenario.settle_s
+    );
+    println!(
+        "{:<10}{:>11}{:>11}{:>11}{:>11}{:>11}{:>11}",
+        "", "τ1 rms", "τ2 rms", "τ3 rms", "Δτ1 rms", "Δτ2 rms", "Δτ3 rms"
+    );
+    for (name, t) in &torques {
+        print!("{name:<10}");
+        for v in t.tau_rms.iter().chain(&t.dtau_rms) {
+            print!("{v:>11.4e}");
+        }
+        println!();
+    }
     println!(
         "speed: {:.0}× real time ({sim_seconds:.0} s simulated in {wall:.2} s)",
         sim_seconds / wall

@@ -3,9 +3,11 @@
 //! process type of `omm run`, `omm bench` and the integration tests.
 
 pub mod holds;
+pub mod perturb;
 pub mod plot;
 pub mod procs;
 pub mod progress;
 pub mod report;
 pub mod simrun;
 pub mod sweep;
+pub mod tune;

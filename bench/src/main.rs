@@ -20,6 +20,7 @@ mod cmd_replay;
 mod cmd_run;
 mod cmd_sim;
 mod cmd_trajectory;
+mod cmd_tune;
 mod cmd_tunnel;
 
 /// omm: adaptive hybrid control of an omnidirectional mobile manipulator.
@@ -38,6 +39,8 @@ enum Command {
     Model(cmd_model::Args),
     /// Simulate Section IV in one process (AHC vs CTC); CSV, summary.json, plots.
     Sim(cmd_sim::Args),
+    /// Tune a controller's gains by simulation on perturbed copies of a scenario; tuned TOML and report.
+    Tune(cmd_tune::Args),
     /// Launch omm-plant and omm-controller as two processes over iceoryx2; summary, latencies, plots.
     Run(cmd_run::Args),
     /// Benchmark omm's timing against cyclictest and a raw iceoryx2 ping-pong; RESULTS.md, .hgrm, plots.
@@ -64,6 +67,7 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Model(args) => cmd_model::run(args),
         Command::Run(args) => cmd_run::run(args),
         Command::Sim(args) => cmd_sim::run(args),
+        Command::Tune(args) => cmd_tune::run(args),
         Command::Bench(args) => cmd_bench::run(args),
         Command::Trajectory(args) => cmd_trajectory::run(args),
         Command::Record(args) => cmd_record::run(args),

@@ -13,6 +13,90 @@ use omm_shared::scenario::{ControllerKind, Scenario};
 
 pub use omm_shared::trajlog::{Row, Tracking, TrackingAcc};
 
+/// The cost of the arm torque over `t ≥ settle_s`: per joint, the RMS of
+/// `τ` and of its change from one period to the next, `Δτ[k] = τ[k] − τ[k−1]`
+/// (a controller that wins on error by chattering the motors shows here).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct TorqueCost {
+    /// RMS of `τ` per joint [N·m].
+    pub tau_rms: [f64; 3],
+    /// RMS of `Δτ` per period per joint [N·m].
+    pub dtau_rms: [f64; 3],
+}
+
+/// Accumulates [`TorqueCost`].
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TorqueAcc {
+    settle_s: f64,
+    prev: Option<[f64; 3]>,
+    sum_tau: [f64; 3],
+    sum_dtau: [f64; 3],
+    n: u64,
+    n_d: u64,
+}
+
+impl TorqueAcc {
+    /// Statistics over `t ≥ settle_s`.
+    pub fn new(settle_s: f64) -> Self {
+        Self {
+            settle_s,
+            ..Self::default()
+        }
+    }
+
+    /// Adds the torque commanded at `t`.
+    pub fn add(&mut self, t: f64, tau: &[f64; 3]) {
+        let prev = self.prev.replace(*tau);
+        if t + 1e-12 < self.settle_s {
+            return;
+        }
+        self.n += 1;
+        for i in 0..3 {
+            self.sum_tau[i] += tau[i] * tau[i];
+        }
+        if let Some(p) = prev {
+            self.n_d += 1;
+            for i in 0..3 {
+                let d = tau[i] - p[i];
+                self.sum_dtau[i] += d * d;
+            }
+        }
+    }
+
+    /// The statistics (zeros without samples).
+    pub fn finish(&self) -> TorqueCost {
+        let (n, nd) = (self.n.max(1) as f64, self.n_d.max(1) as f64);
+        TorqueCost {
+            tau_rms: core::array::from_fn(|i| (self.sum_tau[i] / n).sqrt()),
+            dtau_rms: core::array::from_fn(|i| (self.sum_dtau[i] / nd).sqrt()),
+        }
+    }
+}
+
+/// What one run measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimResult {
+    /// Tracking error statistics.
+    pub tracking: Tracking,
+    /// Torque cost.
+    pub torque: TorqueCost,
+    /// `‖Ŵ‖_F` at the end (0 without a network).
+    pub final_w_norm: f64,
+    /// Largest `‖Ŵ‖_F` seen.
+    pub max_w_norm: f64,
+}
+
+impl SimResult {
+    /// Whether every figure is finite (a diverged run is not).
+    pub fn is_finite(&self) -> bool {
+        self.tracking
+            .rms_after_settle
+            .iter()
+            .chain(&self.torque.dtau_rms)
+            .all(|v| v.is_finite())
+    }
+}
+
 /// Options of one in-process run.
 #[derive(Debug, Clone, Copy)]
 pub struct SimOptions {
@@ -31,8 +115,17 @@ pub struct SimOptions {
 pub fn run(
     scenario: &Scenario,
     opts: &SimOptions,
-    mut on_row: impl FnMut(&Row),
+    on_row: impl FnMut(&Row),
 ) -> Result<Tracking, ConfigError> {
+    run_full(scenario, opts, on_row).map(|r| r.tracking)
+}
+
+/// [`run`], with the torque cost and the weight norm as well.
+pub fn run_full(
+    scenario: &Scenario,
+    opts: &SimOptions,
+    mut on_row: impl FnMut(&Row),
+) -> Result<SimResult, ConfigError> {
     let mut cfg = LawConfig::new(
         opts.kind,
         &scenario.controller,
@@ -44,6 +137,9 @@ pub fn run(
     let mut plant = SimPlant::new(&scenario.plant, &scenario.initial, scenario.period_s)?;
     let steps = (opts.duration_s / scenario.period_s).round() as u64;
     let mut acc = TrackingAcc::new(scenario.settle_s);
+    let mut torque = TorqueAcc::new(scenario.settle_s);
+    let mut max_w: f64 = 0.0;
+    let mut last_w = 0.0;
     let log_every = opts.log_every.max(1);
     for k in 0..=steps {
         let state = plant.state();
@@ -54,6 +150,23 @@ pub fn run(
         let des = scenario.trajectory.eval(plant.time_s());
         let error: [f64; 6] = core::array::from_fn(|i| des.q[i] - truth[i]);
         acc.add(t, &error);
+        torque.add(t, &cmd.arm_torque);
+        last_w = d.w_norm;
+        max_w = max_w.max(d.w_norm);
+        if !cmd.arm_torque.iter().all(|v| v.is_finite()) {
+            // Diverged: the remaining periods would only add NaN.
+            let mut tracking = acc.finish();
+            tracking.rms_after_settle = [f64::NAN; 6];
+            return Ok(SimResult {
+                tracking,
+                torque: TorqueCost {
+                    tau_rms: [f64::NAN; 3],
+                    dtau_rms: [f64::NAN; 3],
+                },
+                final_w_norm: f64::NAN,
+                max_w_norm: f64::NAN,
+            });
+        }
         if k % log_every == 0 {
             on_row(&Row {
                 t,
@@ -69,5 +182,10 @@ pub fn run(
             plant.step(&Actuation::from_command(&cmd));
         }
     }
-    Ok(acc.finish())
+    Ok(SimResult {
+        tracking: acc.finish(),
+        torque: torque.finish(),
+        final_w_norm: last_w,
+        max_w_norm: max_w,
+    })
 }

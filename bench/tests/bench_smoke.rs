@@ -374,6 +374,16 @@ fn sim_speed_only_writes_the_four_rows_and_nothing_else() {
     );
     let md = std::fs::read_to_string(dir.join("sim_speed.md")).unwrap();
     assert_eq!(md.lines().count(), 2 + rows.len(), "{md}");
+    // Every core at once: one run per thread, per-core and total speed.
+    let cores: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sim_speed_cores.json")).unwrap())
+            .unwrap();
+    let threads = cores["threads"].as_u64().unwrap();
+    assert!(threads >= 1, "{cores}");
+    assert_eq!(cores["cpu_s"].as_array().unwrap().len() as u64, threads);
+    assert!(cores["wall_s"].as_f64().unwrap() > 0.0);
+    let cmd = std::fs::read_to_string(dir.join("sim_speed_cores.md")).unwrap();
+    assert_eq!(cmd.lines().count(), 3, "{cmd}");
     let names: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())

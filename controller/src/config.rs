@@ -283,7 +283,7 @@ pub struct ControllerConfig {
     pub robot: String,
     /// `"realtime"` (default), `"paced"` or `"lockstep"`. CLI `--mode`.
     pub mode: Mode,
-    /// `"ahc"` (default) or `"ctc"`. CLI `--controller`.
+    /// `"ahc"` (default), `"ctc"`, `"tde"` or `"ahc-tde"`. CLI `--controller`.
     pub controller: ControllerKind,
     /// `"paper"` (default, built in) or a scenario TOML file (gains,
     /// trajectory, settle time). CLI `--scenario`.

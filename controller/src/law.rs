@@ -13,10 +13,19 @@
 //! * AHC only, eqs. (16), (26): `u2 = τ0 − M22 ρ̂`, `ρ̂ = Ŵ φ(z)`,
 //!   `z = [q2, q̇2, q̈2]` with `q̈2` a filtered difference of `q̇2`, and the
 //!   corrected learning law `Ŵ̇ = −Bᵀ P x φᵀ Λ⁻¹`, `x = [e2, ė2]`.
+//! * TDE ([`crate::tde`]) replaces `τ0` by the time-delay estimate.
+//! * AHC-TDE (an extension): `u2 = τ_TDE − M̄ ρ̂`, the network (of
+//!   `[controller.ahc_tde]`) learning what TDE gets wrong with the same law.
+//!   With `M̄ q̈ + H = τ` and `Ĥ = H(t−L)`, the arm obeys
+//!   `ë + kd ė + kp e = ρ̂ + (H − Ĥ)/M̄`, so `ρ̂` is driven to `−(H − Ĥ)/M̄`,
+//!   the estimate's one-period error; `γ = 0` is TDE exactly.
+//!
+//! One `q̈2` estimator ([`crate::accel`]) serves every law that needs one.
 //!
 //! [`ArmLaw::update`] is plain code: no clock, no I/O. Real-time safe: no
 //! allocation, no lock (checked by an allocation-counting test).
 
+use crate::accel::AccelEstimator;
 use crate::rbf::{Rbf, INPUTS};
 use crate::riccati::{error_dynamics, solve_riccati, RiccatiError};
 use crate::tde::Tde;
@@ -25,7 +34,7 @@ use omm_shared::abi::{Command, PlantState, MODE_RUN};
 use omm_shared::dynamics::{arm_block, coupling_block, Model, ModelData};
 use omm_shared::kinematics::{steering_angles, wheel_jacobian};
 use omm_shared::scenario::{
-    ControllerKind, ControllerSpec, Desired, RbfInput, ScenarioError, Trajectory,
+    ControllerKind, ControllerSpec, Desired, RbfInput, RbfSpec, ScenarioError, Trajectory,
 };
 use std::fmt;
 
@@ -139,13 +148,19 @@ pub struct ArmLaw {
     /// Solution of eq. (31).
     p: Matrix6<f64>,
     rbf: Option<Rbf>,
+    /// The network's spec: `controller.rbf` (AHC) or `controller.ahc_tde` (AHC-TDE).
+    rbf_spec: RbfSpec,
     tde: Option<Tde>,
     /// `ė2` through the optional learning-signal filter (`rbf.error_filter_hz`).
     ed2_filt: Vector3<f64>,
     data: ModelData,
     prev_time: Option<f64>,
-    prev_qd2: Vector3<f64>,
-    qdd2_est: Vector3<f64>,
+    /// `q̈2` for AHC's network input (cut-off `controller.rbf.accel_filter_hz`).
+    accel: AccelEstimator,
+    /// Whether the network adapts (AHC: always; AHC-TDE: once settled).
+    learning_on: bool,
+    /// AHC-TDE: time the arm error has stayed below `learn_below` [s].
+    settled_s: f64,
     diag: Diagnostics,
 }
 
@@ -157,22 +172,29 @@ impl ArmLaw {
         let (a, b) = error_dynamics(&cfg.kp2, &cfg.kd2);
         let p = solve_riccati(&a, &b, &cfg.q)?;
         let btp = b.transpose() * p;
-        let rbf = match cfg.kind {
-            ControllerKind::Ahc => Some(Rbf::new(&cfg.spec.rbf)),
-            ControllerKind::Ctc | ControllerKind::Tde => None,
+        let rbf_spec = match cfg.kind {
+            ControllerKind::AhcTde => cfg.spec.ahc_tde.rbf(),
+            _ => cfg.spec.rbf,
         };
-        let tde = (cfg.kind == ControllerKind::Tde).then(|| Tde::new(&cfg.spec.tde));
+        let rbf = cfg.kind.is_adaptive().then(|| Rbf::new(&rbf_spec));
+        let tde = matches!(cfg.kind, ControllerKind::Tde | ControllerKind::AhcTde)
+            .then(|| Tde::new(&cfg.spec.tde));
+        let accel = AccelEstimator::new(cfg.spec.rbf.accel_filter_hz);
+        let waits_to_learn = cfg.kind == ControllerKind::AhcTde
+            && cfg.spec.ahc_tde.learn_below > 0.0;
         Ok(Self {
             cfg,
             btp,
             p,
             rbf,
+            rbf_spec,
             tde,
             ed2_filt: Vector3::zeros(),
             data: ModelData::new(),
             prev_time: None,
-            prev_qd2: Vector3::zeros(),
-            qdd2_est: Vector3::zeros(),
+            accel,
+            learning_on: !waits_to_learn,
+            settled_s: 0.0,
             diag: Diagnostics::default(),
         })
     }
@@ -187,7 +209,7 @@ impl ArmLaw {
         &self.p
     }
 
-    /// AHC or CTC.
+    /// AHC, CTC, TDE or AHC-TDE.
     pub fn kind(&self) -> ControllerKind {
         self.cfg.kind
     }
@@ -197,7 +219,7 @@ impl ArmLaw {
         &self.diag
     }
 
-    /// The network (AHC only).
+    /// The network (AHC and AHC-TDE).
     pub fn rbf(&self) -> Option<&Rbf> {
         self.rbf.as_ref()
     }
@@ -206,7 +228,11 @@ impl ArmLaw {
     /// from the last one); keeps the learned weights.
     pub fn reset_history(&mut self) {
         self.prev_time = None;
-        self.qdd2_est = Vector3::zeros();
+        self.accel.reset();
+        if self.cfg.kind == ControllerKind::AhcTde && self.cfg.spec.ahc_tde.learn_below > 0.0 {
+            self.learning_on = false;
+            self.settled_s = 0.0;
+        }
         if let Some(tde) = self.tde.as_mut() {
             tde.reset();
         }
@@ -295,13 +321,10 @@ impl ArmLaw {
             Some(tp) => ((t - tp).clamp(0.0, 10.0 * self.cfg.period_s), false),
             None => (0.0, true),
         };
-        if dt > 0.0 {
-            let raw = (qd2 - self.prev_qd2) / dt;
-            let tau = 1.0 / (2.0 * core::f64::consts::PI * self.cfg.spec.rbf.accel_filter_hz);
-            let alpha = dt / (tau + dt);
-            self.qdd2_est += alpha * (raw - self.qdd2_est);
+        if first {
+            self.accel.reset();
         }
-        self.prev_qd2 = qd2;
+        let mut qdd2_est = self.accel.update(&qd2, dt);
         self.prev_time = Some(t);
 
         // TDE replaces the model-based torque by the time-delay estimate.
@@ -313,17 +336,24 @@ impl ArmLaw {
         // RBFNN compensation (AHC), eqs. (16), (25), (26).
         let mut rho = Vector3::zeros();
         let mut w_norm = 0.0;
+        if let (Some(tde), ControllerKind::AhcTde) = (self.tde.as_ref(), self.cfg.kind) {
+            // AHC-TDE reads the TDE's own q̈2(t−L) (one estimator per law).
+            qdd2_est = *tde.qdd2_est();
+        }
         if let Some(rbf) = self.rbf.as_mut() {
-            let spec = &self.cfg.spec.rbf;
+            let spec = &self.rbf_spec;
             let mut z = [0.0; INPUTS];
             for i in 0..3 {
                 (z[i], z[3 + i], z[6 + i]) = match spec.input {
-                    RbfInput::Measured => (q[3 + i], qd[3 + i], self.qdd2_est[i]),
+                    RbfInput::Measured => (q[3 + i], qd[3 + i], qdd2_est[i]),
                     RbfInput::Desired => (des.q[3 + i], des.qd[3 + i], des.qdd[3 + i]),
                 };
             }
             rho = rbf.output(&z);
-            tau -= m22 * rho;
+            match self.tde.as_ref() {
+                Some(tde) => tau -= tde.mbar().component_mul(&rho),
+                None => tau -= m22 * rho,
+            }
         }
 
         // Optional actuator limits.
@@ -345,7 +375,7 @@ impl ArmLaw {
         // cannot remove.
         if let Some(rbf) = self.rbf.as_mut() {
             let step = if first { self.cfg.period_s } else { dt };
-            let fc = self.cfg.spec.rbf.error_filter_hz;
+            let fc = self.rbf_spec.error_filter_hz;
             if fc > 0.0 && !first {
                 let tf = 1.0 / (2.0 * core::f64::consts::PI * fc);
                 self.ed2_filt += dt / (tf + dt) * (ed2 - self.ed2_filt);
@@ -361,6 +391,19 @@ impl ArmLaw {
                     s[i] = 0.0;
                 }
             }
+            // AHC-TDE starts learning once the start-up transient is over.
+            if !self.learning_on {
+                let a = &self.cfg.spec.ahc_tde;
+                if e2.amax() <= a.learn_below {
+                    self.settled_s += step;
+                } else {
+                    self.settled_s = 0.0;
+                }
+                self.learning_on = self.settled_s >= a.learn_after_s;
+                if !self.learning_on {
+                    s = Vector3::zeros();
+                }
+            }
             if step > 0.0 {
                 rbf.learn(&s, step, self.cfg.learning_sign);
             }
@@ -374,7 +417,7 @@ impl ArmLaw {
             w_norm,
             tau0: tau0.into(),
             a1: a1.into(),
-            qdd2_est: self.qdd2_est.into(),
+            qdd2_est: qdd2_est.into(),
         };
         Command {
             seq: 0,
@@ -423,6 +466,52 @@ mod tests {
         let c3 = l.update(&st2, 1e-3);
         assert_eq!(l.diagnostics().w_norm, w1);
         assert_eq!(c2.arm_torque, c3.arm_torque);
+    }
+
+    /// A deterministic, wandering sequence of states (no plant needed).
+    fn states(n: usize) -> impl Iterator<Item = (PlantState, f64)> {
+        (0..n).map(|k| {
+            let t = k as f64 * 1e-3;
+            let mut st = state();
+            st.seq = k as u64 + 1;
+            st.sim_time_ns = k as u64 * 1_000_000;
+            for i in 0..6 {
+                let w = 1.0 + 0.3 * i as f64;
+                st.q[i] += 0.2 * (w * t).sin();
+                st.qd[i] = 0.2 * w * (w * t).cos() + 0.01 * ((k * (i + 3)) % 7) as f64;
+            }
+            (st, t)
+        })
+    }
+
+    #[test]
+    fn ahc_tde_with_zero_learning_rate_is_tde_bit_for_bit() {
+        let mut s = Scenario::paper();
+        s.controller.ahc_tde.gamma = 0.0;
+        let mk = |kind| {
+            ArmLaw::new(LawConfig::new(kind, &s.controller, &s.trajectory, s.period_s).unwrap())
+                .unwrap()
+        };
+        let (mut tde, mut ahc_tde) = (mk(ControllerKind::Tde), mk(ControllerKind::AhcTde));
+        for (st, t) in states(3000) {
+            let a = tde.update(&st, t);
+            let b = ahc_tde.update(&st, t);
+            assert_eq!(a.arm_torque, b.arm_torque, "t = {t}");
+            assert_eq!(a.wheel_rate, b.wheel_rate);
+        }
+        assert_eq!(ahc_tde.diagnostics().w_norm, 0.0);
+        // With learning the network acts: the torques part.
+        s.controller.ahc_tde.gamma = 200.0;
+        s.controller.ahc_tde.learn_below = 0.0; // these states are ~1 rad off
+        let (mut tde, mut ahc_tde) = (mk(ControllerKind::Tde), mk(ControllerKind::AhcTde));
+        let mut differ = 0;
+        for (st, t) in states(3000) {
+            let a = tde.update(&st, t);
+            let b = ahc_tde.update(&st, t);
+            differ += (a.arm_torque != b.arm_torque) as usize;
+        }
+        assert!(differ > 2900, "{differ}");
+        assert!(ahc_tde.diagnostics().w_norm > 0.0);
     }
 
     #[test]

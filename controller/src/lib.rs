@@ -18,6 +18,7 @@
 //!   (re-exported from `omm_shared`, which the plant shares).
 
 pub use omm_shared::alloc_count;
+pub mod accel;
 pub mod config;
 pub mod law;
 pub mod rbf;

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
-//!                [--controller ahc|ctc|tde] [--mode realtime|paced|lockstep]
+//!                [--controller ahc|ctc|tde|ahc-tde] [--mode realtime|paced|lockstep]
 //!                [--reference scenario|trajectory]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
 //!                [--domain NAME]
@@ -72,7 +72,7 @@ struct Cli {
     #[arg(long, value_name = "paper|FILE")]
     scenario: Option<String>,
     /// `ahc` or `ctc` [default: ahc].
-    #[arg(long, value_name = "ahc|ctc")]
+    #[arg(long, value_name = "ahc|ctc|tde|ahc-tde")]
     controller: Option<String>,
     /// `realtime`, `paced` (the plant/bridge's cycle paces the loop) or
     /// `lockstep` [default: realtime].
@@ -160,7 +160,7 @@ fn configuration(cli: &Cli) -> Result<ControllerConfig, Fail> {
             cli_error(
                 "controller",
                 "--controller",
-                format!("'{c}' must be ahc or ctc"),
+                format!("'{c}' must be one of {}", ControllerKind::NAMES),
             )
         })?;
     }

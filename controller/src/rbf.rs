@@ -45,6 +45,7 @@ pub struct Rbf {
     dead_zone: f64,
     sigma_mod: f64,
     w_max: f64,
+    normalise: bool,
     /// `Ŵ` stored node-major: `w[j]` is column `j` (3 outputs).
     w: Box<[[f64; 3]]>,
     /// `φ` of the last [`Rbf::output`] call.
@@ -89,6 +90,7 @@ impl Rbf {
             dead_zone: spec.dead_zone,
             sigma_mod: spec.sigma_mod,
             w_max: spec.w_max,
+            normalise: spec.normalise,
             w: vec![[0.0; 3]; n].into_boxed_slice(),
             phi: vec![0.0; n].into_boxed_slice(),
         }
@@ -107,7 +109,7 @@ impl Rbf {
         for k in 0..INPUTS {
             zn[k] = z[k] * self.inv_scale[k];
         }
-        let mut y = Vector3::zeros();
+        let mut sum = 0.0;
         for (j, c) in self.centres.iter().enumerate() {
             let mut d2 = 0.0;
             for k in 0..INPUTS {
@@ -116,7 +118,18 @@ impl Rbf {
             }
             let phi = (-d2 * self.inv_two_sigma_sq).exp();
             self.phi[j] = phi;
-            let w = &self.w[j];
+            sum += phi;
+        }
+        if self.normalise {
+            // Partition of unity; far from every centre (sum underflows)
+            // the output is 0 rather than NaN.
+            let k = if sum > 1e-300 { 1.0 / sum } else { 0.0 };
+            for p in self.phi.iter_mut() {
+                *p *= k;
+            }
+        }
+        let mut y = Vector3::zeros();
+        for (w, phi) in self.w.iter().zip(self.phi.iter()) {
             y[0] += w[0] * phi;
             y[1] += w[1] * phi;
             y[2] += w[2] * phi;
@@ -275,6 +288,25 @@ mod tests {
         plain.learn(&Vector3::new(4.0, 0.0, 0.0), 1e-3, -1.0);
         rbf.learn(&Vector3::new(4.0, 0.0, 0.0), 1e-3, -1.0);
         assert!((rbf.weight_norm() - 0.75 * plain.weight_norm()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn normalised_nodes_sum_to_one_anywhere() {
+        let spec = RbfSpec {
+            nodes: 16,
+            centres: CentreLayout::Halton,
+            normalise: true,
+            ..RbfSpec::default()
+        };
+        let mut rbf = Rbf::new(&spec);
+        for z in [[0.0; INPUTS], [5.0; INPUTS], [-6.0; INPUTS]] {
+            rbf.output(&z);
+            let s: f64 = rbf.phi().iter().sum();
+            assert!((s - 1.0).abs() < 1e-12, "{s}");
+        }
+        // Far beyond every centre the sum underflows: φ = 0, not NaN.
+        rbf.output(&[1e6; INPUTS]);
+        assert!(rbf.phi().iter().all(|p| *p == 0.0));
     }
 
     #[test]

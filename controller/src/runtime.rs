@@ -37,8 +37,8 @@ use crate::recorder::CycleRecorder;
 use crate::safety::{Safety, SafetyConfig, SafetyCounters};
 use crate::trajectory::{Follower, TrajCounters, TrajLimits};
 use omm_shared::abi::{
-    qos, Command, ControllerStatus, PlantState, Trajectory, CONTROLLER_AHC, CONTROLLER_CTC,
-    CONTROLLER_TDE, HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD, REFERENCE_SCENARIO,
+    qos, Command, ControllerStatus, PlantState, Trajectory, CONTROLLER_AHC, CONTROLLER_AHC_TDE,
+    CONTROLLER_CTC, CONTROLLER_TDE, HOLD_NON_FINITE, HOLD_SHUTDOWN, MODE_HOLD, REFERENCE_SCENARIO,
     REFERENCE_TRAJECTORY, TRAJ_REFUSED_NOT_FOLLOWING,
 };
 use omm_shared::alloc_count::{AllocStats, LoopCounter};
@@ -485,6 +485,7 @@ impl<P: Ports, C: Clock> Controller<P, C> {
             ControllerKind::Ahc => CONTROLLER_AHC,
             ControllerKind::Ctc => CONTROLLER_CTC,
             ControllerKind::Tde => CONTROLLER_TDE,
+            ControllerKind::AhcTde => CONTROLLER_AHC_TDE,
         };
         let cfg = LoopConfig {
             status_every: cfg.status_every.max(1),

@@ -21,18 +21,17 @@
 //!
 //! Real-time safe: fixed-size state, no allocation, no lock.
 
+use crate::accel::AccelEstimator;
 use nalgebra::Vector3;
 use omm_shared::scenario::TdeSpec;
 
-/// The TDE state: the previous torque, rate and acceleration estimate.
+/// The TDE state: the previous torque, and the shared `q̈2` estimator
+/// ([`crate::accel`]).
 #[derive(Debug, Clone)]
 pub struct Tde {
     mbar: Vector3<f64>,
-    filter_hz: f64,
+    accel: AccelEstimator,
     prev_tau: Vector3<f64>,
-    prev_qd2: Vector3<f64>,
-    qdd2_est: Vector3<f64>,
-    have_prev: bool,
     last_out: Vector3<f64>,
 }
 
@@ -41,11 +40,8 @@ impl Tde {
     pub fn new(spec: &TdeSpec) -> Self {
         Self {
             mbar: Vector3::from(spec.mbar),
-            filter_hz: spec.accel_filter_hz,
+            accel: AccelEstimator::new(spec.accel_filter_hz),
             prev_tau: Vector3::zeros(),
-            prev_qd2: Vector3::zeros(),
-            qdd2_est: Vector3::zeros(),
-            have_prev: false,
             last_out: Vector3::zeros(),
         }
     }
@@ -54,8 +50,7 @@ impl Tde {
     /// first cycle.
     pub fn reset(&mut self) {
         self.prev_tau = Vector3::zeros();
-        self.qdd2_est = Vector3::zeros();
-        self.have_prev = false;
+        self.accel.reset();
     }
 
     /// `M̄` (diagonal).
@@ -65,7 +60,7 @@ impl Tde {
 
     /// The `q̈2(t−L)` estimate of the last step.
     pub fn qdd2_est(&self) -> &Vector3<f64> {
-        &self.qdd2_est
+        self.accel.estimate()
     }
 
     /// The TDE torque for the outer-loop acceleration `v = q̈2d + kd2 ė2 +
@@ -73,25 +68,16 @@ impl Tde {
     /// previous state. `dt = 0` (the same state again) returns the previous
     /// torque and changes nothing.
     pub fn torque(&mut self, v: &Vector3<f64>, qd2: &Vector3<f64>, dt: f64) -> Vector3<f64> {
-        if self.have_prev && dt <= 0.0 {
+        let had = self.accel.has_history();
+        if had && dt <= 0.0 {
             return self.last_out;
         }
-        if self.have_prev {
-            let raw = (qd2 - self.prev_qd2) / dt;
-            if self.filter_hz > 0.0 {
-                let tau = 1.0 / (2.0 * core::f64::consts::PI * self.filter_hz);
-                self.qdd2_est += dt / (tau + dt) * (raw - self.qdd2_est);
-            } else {
-                self.qdd2_est = raw;
-            }
-        }
-        self.prev_qd2 = *qd2;
-        let h = if self.have_prev {
-            self.prev_tau - self.mbar.component_mul(&self.qdd2_est)
+        let qdd = self.accel.update(qd2, dt);
+        let h = if had {
+            self.prev_tau - self.mbar.component_mul(&qdd)
         } else {
             Vector3::zeros()
         };
-        self.have_prev = true;
         self.last_out = self.mbar.component_mul(v) + h;
         self.last_out
     }

@@ -190,6 +190,8 @@ OMM_STATIC_ASSERT(offsetof(omm_Command, _pad) == 108, "omm_Command._pad");
 #define OMM_CONTROLLER_CTC UINT32_C(1)
 /** `ControllerStatus.controller`: time-delay estimation baseline. */
 #define OMM_CONTROLLER_TDE UINT32_C(2)
+/** `ControllerStatus.controller`: TDE with an RBF network learning its error (AHC-TDE). */
+#define OMM_CONTROLLER_AHC_TDE UINT32_C(3)
 
 /** `ControllerStatus.reference`: the scenario's built-in trajectory. */
 #define OMM_REFERENCE_SCENARIO UINT32_C(0)
@@ -271,7 +273,7 @@ typedef struct omm_ControllerStatus {
     uint64_t wake_latency_ns_max;
     /** Mode of the last command. */
     uint32_t mode;
-    /** `OMM_CONTROLLER_AHC`, `OMM_CONTROLLER_CTC` or `OMM_CONTROLLER_TDE`. */
+    /** `OMM_CONTROLLER_AHC`, `OMM_CONTROLLER_CTC`, `OMM_CONTROLLER_TDE` or `OMM_CONTROLLER_AHC_TDE`. */
     uint32_t controller;
     /** `OMM_HOLD_*` bits of the last cycle, 0 in Run. */
     uint32_t hold_reason;

@@ -75,6 +75,7 @@ __all__ = [
     "QOS_TRAJECTORY_HISTORY_SIZE",
     "QOS_TRAJECTORY_SUBSCRIBER_BUFFER",
     "CONTROLLER_TDE",
+    "CONTROLLER_AHC_TDE",
     "DEFAULT_ROBOT",
     "MAX_ROBOT_NAME_LEN",
     "validate_robot_name",
@@ -247,6 +248,8 @@ CONTROLLER_AHC = 0
 CONTROLLER_CTC = 1
 #: ``ControllerStatus.controller``: time-delay estimation baseline.
 CONTROLLER_TDE = 2
+#: ``ControllerStatus.controller``: TDE with an RBF network learning its error (AHC-TDE).
+CONTROLLER_AHC_TDE = 3
 
 
 #: ``ControllerStatus.reference``: the scenario's built-in trajectory.

@@ -195,6 +195,8 @@ pub const CONTROLLER_AHC: u32 = 0;
 pub const CONTROLLER_CTC: u32 = 1;
 /// `ControllerStatus.controller`: time-delay estimation baseline.
 pub const CONTROLLER_TDE: u32 = 2;
+/// `ControllerStatus.controller`: TDE with an RBF network learning its error (AHC-TDE).
+pub const CONTROLLER_AHC_TDE: u32 = 3;
 
 /// `ControllerStatus.reference`: the scenario's built-in trajectory.
 pub const REFERENCE_SCENARIO: u32 = 0;
@@ -272,7 +274,7 @@ pub struct ControllerStatus {
     pub wake_latency_ns_max: u64,
     /// Mode of the last command.
     pub mode: u32,
-    /// [`CONTROLLER_AHC`], [`CONTROLLER_CTC`] or [`CONTROLLER_TDE`].
+    /// [`CONTROLLER_AHC`], [`CONTROLLER_CTC`], [`CONTROLLER_TDE`] or [`CONTROLLER_AHC_TDE`].
     pub controller: u32,
     /// `HOLD_*` bits of the last cycle, 0 in Run.
     pub hold_reason: u32,

@@ -396,6 +396,11 @@ pub struct RbfSpec {
     /// 0 = off (default); finite, 0..=1e6.
     #[serde(default)]
     pub dead_zone: f64,
+    /// Normalised RBFs: `φ_j / Σ_k φ_k` (a partition of unity, so `‖φ‖ ≤ 1`
+    /// wherever `z` lies and the learning gain no longer grows with the node
+    /// count) (default false, the paper's plain Gaussians).
+    #[serde(default)]
+    pub normalise: bool,
 }
 
 /// The network input `z` (see [`RbfSpec::input`]).
@@ -458,6 +463,7 @@ impl Default for RbfSpec {
             centres: CentreLayout::Diagonal,
             error_filter_hz: 0.0,
             dead_zone: 0.0,
+            normalise: false,
         }
     }
 }
@@ -474,29 +480,44 @@ pub enum ControllerKind {
     /// Time-delay estimation control:
     /// `τ = M̄ (q̈2d + kd2 ė2 + kp2 e2) + τ(t−L) − M̄ q̈2(t−L)`.
     Tde,
+    /// TDE as the nominal part, with an RBF network learning what the
+    /// time-delay estimate gets wrong: `τ = τ_TDE − M̄ ρ̂` (an extension beyond
+    /// the paper; `[controller.ahc_tde]`). With `gamma` → 0 it is TDE.
+    #[serde(rename = "ahc-tde")]
+    AhcTde,
 }
 
 impl ControllerKind {
     /// Every kind, in report order.
-    pub const ALL: [Self; 3] = [Self::Ctc, Self::Tde, Self::Ahc];
+    pub const ALL: [Self; 4] = [Self::Ctc, Self::Tde, Self::Ahc, Self::AhcTde];
 
-    /// `"ahc"`, `"ctc"` or `"tde"`.
+    /// The names [`ControllerKind::parse`] accepts, for messages.
+    pub const NAMES: &'static str = "ahc, ctc, tde, ahc-tde";
+
+    /// `"ahc"`, `"ctc"`, `"tde"` or `"ahc-tde"`.
     pub fn name(&self) -> &'static str {
         match self {
             Self::Ahc => "ahc",
             Self::Ctc => "ctc",
             Self::Tde => "tde",
+            Self::AhcTde => "ahc-tde",
         }
     }
 
-    /// Parses `ahc` / `ctc` / `tde`.
+    /// Parses `ahc` / `ctc` / `tde` / `ahc-tde` (either case; `ahc_tde` too).
     pub fn parse(s: &str) -> Option<Self> {
         match s {
             "ahc" | "AHC" => Some(Self::Ahc),
             "ctc" | "CTC" => Some(Self::Ctc),
             "tde" | "TDE" => Some(Self::Tde),
+            "ahc-tde" | "AHC-TDE" | "ahc_tde" => Some(Self::AhcTde),
             _ => None,
         }
+    }
+
+    /// Whether the law has an RBF network (AHC and AHC-TDE).
+    pub fn is_adaptive(&self) -> bool {
+        matches!(self, Self::Ahc | Self::AhcTde)
     }
 }
 
@@ -531,6 +552,140 @@ impl Default for TdeSpec {
     }
 }
 
+/// The network of `--controller ahc-tde` (`[controller.ahc_tde]`): TDE
+/// (`[controller.tde]`) is the nominal part and this network learns the
+/// part of the lumped uncertainty the time-delay estimate gets wrong,
+/// `τ = τ_TDE − M̄ ρ̂`, `ρ̂ = Ŵ φ(z)`, with the learning law of AHC
+/// (`Ŵ̇ = −γ Bᵀ P x φᵀ − σ Ŵ`). Every field is optional; the defaults are the
+/// ones `docs/controller.md` measured. The fields mean what they mean in
+/// [`RbfSpec`]; `q̈2` (when `input = "measured"`) is the TDE's own estimate.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AhcTdeSpec {
+    /// Hidden nodes (default 16); 1..=1024.
+    #[serde(default = "AhcTdeSpec::default_nodes")]
+    pub nodes: usize,
+    /// Network input (default `desired`: `[q2d, q̇2d, q̈2d]`, free of sensor noise).
+    #[serde(default = "AhcTdeSpec::default_input")]
+    pub input: RbfInput,
+    /// Input normalisation (default `[3,3,3, 0.3,0.3,0.3, 0.03,0.03,0.03]`:
+    /// the paper trajectory's amplitudes of `q2d`, `q̇2d`, `q̈2d`); finite, > 0.
+    #[serde(default = "AhcTdeSpec::default_scale")]
+    pub input_scale: [f64; 9],
+    /// Centre layout (default `halton`).
+    #[serde(default = "AhcTdeSpec::default_centres")]
+    pub centres: CentreLayout,
+    /// Centre span, normalised units (default 1); finite, ≥ 0.
+    #[serde(default = "AhcTdeSpec::default_one")]
+    pub centre_span: f64,
+    /// Gaussian width, normalised units (default 1); finite, > 0.
+    #[serde(default = "AhcTdeSpec::default_one")]
+    pub width: f64,
+    /// Normalised RBFs (default true).
+    #[serde(default = "AhcTdeSpec::default_true")]
+    pub normalise: bool,
+    /// Learning rate `γ` (default 50); finite, 0..=1e9. 0 = no learning: the law is TDE.
+    #[serde(default = "AhcTdeSpec::default_gamma")]
+    pub gamma: f64,
+    /// σ-modification leak [1/s] (default 0.05); 0..=1/period_s.
+    #[serde(default = "AhcTdeSpec::default_sigma")]
+    pub sigma_mod: f64,
+    /// Projection radius `‖Ŵ‖_F ≤ w_max` (default 0 = off); finite, ≥ 0.
+    #[serde(default)]
+    pub w_max: f64,
+    /// Filter on `ė2` in the learning signal [Hz] (default 0 = off); 0 or up to Nyquist.
+    #[serde(default)]
+    pub error_filter_hz: f64,
+    /// Dead zone on `‖Bᵀ P x‖` (default 0 = off); finite, 0..=1e6.
+    #[serde(default)]
+    pub dead_zone: f64,
+    /// Start of learning: the network adapts only once every arm error
+    /// `|e2_i|` has stayed below `learn_below` [rad] for `learn_after_s`
+    /// [s] (then always, until a Hold), so the start-up transient (the arm
+    /// 1 rad off its path, large `ė`) is not learned as if it were a function
+    /// of the desired state (default 0.05 rad); 0 = learn from the start;
+    /// finite, 0..=1e3.
+    #[serde(default = "AhcTdeSpec::default_window")]
+    pub learn_below: f64,
+    /// See `learn_below` (default 0.5 s); finite, 0..=1e4.
+    #[serde(default = "AhcTdeSpec::default_after")]
+    pub learn_after_s: f64,
+}
+
+impl AhcTdeSpec {
+    fn default_window() -> f64 {
+        0.05
+    }
+    fn default_after() -> f64 {
+        0.5
+    }
+    fn default_nodes() -> usize {
+        16
+    }
+    fn default_input() -> RbfInput {
+        RbfInput::Desired
+    }
+    fn default_scale() -> [f64; 9] {
+        [3.0, 3.0, 3.0, 0.3, 0.3, 0.3, 0.03, 0.03, 0.03]
+    }
+    fn default_centres() -> CentreLayout {
+        CentreLayout::Halton
+    }
+    fn default_one() -> f64 {
+        1.0
+    }
+    fn default_true() -> bool {
+        true
+    }
+    fn default_gamma() -> f64 {
+        50.0
+    }
+    fn default_sigma() -> f64 {
+        0.05
+    }
+
+    /// The same network as an [`RbfSpec`] (`accel_filter_hz` unused: the
+    /// measured `q̈2` is the TDE's estimate).
+    pub fn rbf(&self) -> RbfSpec {
+        RbfSpec {
+            nodes: self.nodes,
+            input_scale: self.input_scale,
+            centre_span: self.centre_span,
+            width: self.width,
+            gamma: self.gamma,
+            sigma_mod: self.sigma_mod,
+            w_max: self.w_max,
+            accel_filter_hz: RbfSpec::default_accel_filter(),
+            input: self.input,
+            centres: self.centres,
+            error_filter_hz: self.error_filter_hz,
+            dead_zone: self.dead_zone,
+            normalise: self.normalise,
+        }
+    }
+}
+
+impl Default for AhcTdeSpec {
+    fn default() -> Self {
+        Self {
+            nodes: Self::default_nodes(),
+            input: Self::default_input(),
+            input_scale: Self::default_scale(),
+            centres: Self::default_centres(),
+            centre_span: 1.0,
+            width: 1.0,
+            normalise: true,
+            gamma: Self::default_gamma(),
+            sigma_mod: Self::default_sigma(),
+            w_max: 0.0,
+            error_filter_hz: 0.0,
+            dead_zone: 0.0,
+            learn_below: Self::default_window(),
+            learn_after_s: Self::default_after(),
+        }
+    }
+}
+
 /// Controller section: gains of Section III and options beyond the paper.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -549,9 +704,12 @@ pub struct ControllerSpec {
     /// The RBF network.
     #[serde(default)]
     pub rbf: RbfSpec,
-    /// The TDE baseline.
+    /// The TDE baseline (also the nominal part of `ahc-tde`).
     #[serde(default)]
     pub tde: TdeSpec,
+    /// The network of `ahc-tde` (default: [`AhcTdeSpec::default`]).
+    #[serde(default)]
+    pub ahc_tde: AhcTdeSpec,
     /// Arm torque limit `|τ_i| ≤ torque_limit_i` [N·m]; 0 = off (default); finite, ≥ 0.
     #[serde(default)]
     pub torque_limit: [f64; 3],
@@ -576,6 +734,7 @@ impl ControllerSpec {
             q: GainSpec::Scalar(50.0),
             rbf: RbfSpec::default(),
             tde: TdeSpec::default(),
+            ahc_tde: AhcTdeSpec::default(),
             torque_limit: [0.0; 3],
             wheel_rate_limit: 0.0,
         }
@@ -967,6 +1126,49 @@ impl Scenario {
         };
         optional_hz("controller.rbf.error_filter_hz", r.error_filter_hz)?;
         range("controller.rbf.dead_zone", r.dead_zone, 0.0, 1e6, "rad/s")?;
+        let a = &c.ahc_tde;
+        if a.nodes == 0 || a.nodes > 1024 {
+            return Err(ScenarioError::invalid(
+                "controller.ahc_tde.nodes",
+                format!("= {} must be in [1, 1024]", a.nodes),
+            ));
+        }
+        for (i, v) in a.input_scale.iter().enumerate() {
+            range(
+                &format!("controller.ahc_tde.input_scale[{i}]"),
+                *v,
+                1e-9,
+                1e9,
+                "",
+            )?;
+        }
+        range(
+            "controller.ahc_tde.centre_span",
+            a.centre_span,
+            0.0,
+            1e6,
+            "",
+        )?;
+        range("controller.ahc_tde.width", a.width, 1e-6, 1e6, "")?;
+        range("controller.ahc_tde.gamma", a.gamma, 0.0, 1e9, "")?;
+        range(
+            "controller.ahc_tde.sigma_mod",
+            a.sigma_mod,
+            0.0,
+            1.0 / self.period_s,
+            "1/s (up to 1/period_s, where the leak factor 1 − σ·dt reaches 0)",
+        )?;
+        range("controller.ahc_tde.w_max", a.w_max, 0.0, 1e12, "")?;
+        optional_hz("controller.ahc_tde.error_filter_hz", a.error_filter_hz)?;
+        range("controller.ahc_tde.learn_below", a.learn_below, 0.0, 1e3, "rad")?;
+        range("controller.ahc_tde.learn_after_s", a.learn_after_s, 0.0, 1e4, "s")?;
+        range(
+            "controller.ahc_tde.dead_zone",
+            a.dead_zone,
+            0.0,
+            1e6,
+            "rad/s",
+        )?;
         for (i, v) in c.tde.mbar.iter().enumerate() {
             range(&format!("controller.tde.mbar[{i}]"), *v, 1e-6, 1e3, "kg·m²")?;
         }

@@ -203,6 +203,7 @@ fn abi_constants() -> Vec<(&'static str, u64)> {
         TRAJ_REFUSED_NOT_FOLLOWING,
         TRAJ_REFUSAL_REASONS,
         CONTROLLER_TDE,
+        CONTROLLER_AHC_TDE,
         MAX_ROBOT_NAME_LEN;
         qos: HISTORY_SIZE,
         SUBSCRIBER_BUFFER,

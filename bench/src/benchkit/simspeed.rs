@@ -132,15 +132,85 @@ pub fn table(rows: &[SimSpeed]) -> String {
     s
 }
 
+/// The simulator on every core at once: one paper-scenario AHC run per
+/// rayon thread, all started together (what `omm sim --sweep` and
+/// `omm tune` do), each timed by its own thread's CPU clock.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CoreSpeed {
+    /// Threads (rayon's pool: one per core unless `RAYON_NUM_THREADS` says otherwise).
+    pub threads: usize,
+    /// Simulated time per thread [s].
+    pub simulated_s: f64,
+    /// Wall-clock time of the whole batch [s].
+    pub wall_s: f64,
+    /// Per thread: its CPU time [s].
+    pub cpu_s: Vec<f64>,
+}
+
+impl CoreSpeed {
+    /// Per core: simulated seconds per CPU second, mean over the threads.
+    pub fn per_core_cpu_factor(&self) -> f64 {
+        self.cpu_s.iter().map(|c| self.simulated_s / c).sum::<f64>() / self.cpu_s.len() as f64
+    }
+    /// In total: simulated seconds of all threads per wall-clock second.
+    pub fn total_wall_factor(&self) -> f64 {
+        self.threads as f64 * self.simulated_s / self.wall_s
+    }
+}
+
+/// Runs [`CoreSpeed`]'s batch, `seconds` simulated per thread.
+pub fn measure_cores(seconds: f64) -> Result<CoreSpeed, String> {
+    use rayon::prelude::*;
+    let paper = Scenario::paper();
+    let threads = rayon::current_num_threads();
+    let t0 = Instant::now();
+    let runs = (0..threads)
+        .into_par_iter()
+        .map(|k| one(&format!("thread {k}"), &paper, seconds))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(CoreSpeed {
+        threads,
+        simulated_s: seconds,
+        wall_s: t0.elapsed().as_secs_f64(),
+        cpu_s: runs.iter().map(|r| r.cpu_s).collect(),
+    })
+}
+
+/// The Markdown table of [`CoreSpeed`].
+pub fn cores_table(c: &CoreSpeed) -> String {
+    let min = c
+        .cpu_s
+        .iter()
+        .map(|s| c.simulated_s / s)
+        .fold(f64::INFINITY, f64::min);
+    format!(
+        "| simulation | threads | × real time per core (CPU, mean) | per core, slowest | × real time in total (wall) |\n|---|---|---|---|---|\n| AHC, paper scenario, default integrator, one run per thread | {} | {:.0} | {:.0} | {:.0} |\n",
+        c.threads,
+        c.per_core_cpu_factor(),
+        min,
+        c.total_wall_factor()
+    )
+}
+
 /// Measures (`duration` simulated seconds per configuration, at least 10),
-/// prints the table and writes `sim_speed.json` and `sim_speed.md` into `dir`.
+/// prints the tables and writes `sim_speed.json`, `sim_speed.md` and the
+/// every-core batch `sim_speed_cores.json`, `sim_speed_cores.md` into `dir`.
 pub fn report(dir: &Path, duration: f64) -> Result<(), String> {
     let realistic = find_realistic();
     let rows = measure(duration.max(10.0), realistic.as_deref())?;
     let md = table(&rows);
     println!("omm bench: simulator speed\n{md}");
+    let cores = measure_cores(duration.max(10.0))?;
+    let cores_md = cores_table(&cores);
+    println!("omm bench: simulator speed on every core\n{cores_md}");
     let json = serde_json::to_string_pretty(&rows).map_err(|e| e.to_string())? + "\n";
-    for (name, text) in [("sim_speed.json", json), ("sim_speed.md", md)] {
+    let cores_json = serde_json::to_string_pretty(&cores).map_err(|e| e.to_string())? + "\n";
+    for (name, text) in [
+        ("sim_speed.json", json),
+        ("sim_speed.md", md),
+        ("sim_speed_cores.json", cores_json),
+        ("sim_speed_cores.md", cores_md),
+    ] {
         let p = dir.join(name);
         std::fs::write(&p, text).map_err(|e| format!("{}: {e}", p.display()))?;
     }
