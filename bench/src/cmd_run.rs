@@ -30,8 +30,11 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// `ahc` (adaptive hybrid control) or `ctc` (computed torque, the baseline).
-    #[arg(long, default_value = "ahc")]
+    /// `tde` (default: time-delay estimation, the controller that measures
+    /// best on perturbed plants, docs/controller.md "Which controller omm
+    /// ships"), `ahc` (the paper's adaptive hybrid control), `ahc-tde` (TDE
+    /// with an RBF network learning its error) or `ctc`.
+    #[arg(long, default_value = "tde")]
     controller: String,
     /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle
     /// paces the controller: each state is answered and applied in its own

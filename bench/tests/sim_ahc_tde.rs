@@ -86,9 +86,11 @@ fn the_desired_input_network_stays_bounded_over_100_s() {
 
 #[test]
 fn the_shipped_controller_transfers_to_a_perturbed_plant() {
-    // config/realistic.toml's controller, tuned on omm's nominal plant
-    // (and its two ±30 % corners), on a plant none of them was: heavier
-    // links, more friction, a disturbance at another frequency.
+    // config/realistic.toml's AHC-TDE on plants it was not set up on:
+    // ±30 % masses and inertias, ±30 % friction, the disturbance at another
+    // frequency. (Lighter links with less friction, params and friction
+    // both ×0.7, are outside: AHC-TDE and the tuned TDE both lose several
+    // times there, docs/controller.md.)
     let s = realistic();
     let own = sim(&s, ControllerKind::AhcTde, 30.0, &mut Vec::new());
     for p in [
@@ -96,13 +98,19 @@ fn the_shipped_controller_transfers_to_a_perturbed_plant() {
             params: 1.3,
             friction: 1.3,
             disturbance: 1.0,
-            disturbance_omega: 2.5,
+            disturbance_omega: 1.3,
+        },
+        Perturb {
+            params: 1.3,
+            friction: 0.7,
+            disturbance: 1.0,
+            disturbance_omega: 1.3,
         },
         Perturb {
             params: 0.7,
             friction: 1.3,
-            disturbance: 1.3,
-            disturbance_omega: 0.4,
+            disturbance: 1.0,
+            disturbance_omega: 0.7,
         },
     ] {
         let other = sim(

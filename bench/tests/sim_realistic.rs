@@ -38,6 +38,7 @@ fn the_realistic_scenario_is_what_its_name_says() {
     p.plant.actuators = s.plant.actuators;
     p.controller.rbf = s.controller.rbf;
     p.controller.tde = s.controller.tde;
+    p.controller.ahc_tde = s.controller.ahc_tde;
     assert_eq!(p, s);
 }
 

@@ -180,8 +180,8 @@ impl ArmLaw {
         let tde = matches!(cfg.kind, ControllerKind::Tde | ControllerKind::AhcTde)
             .then(|| Tde::new(&cfg.spec.tde));
         let accel = AccelEstimator::new(cfg.spec.rbf.accel_filter_hz);
-        let waits_to_learn = cfg.kind == ControllerKind::AhcTde
-            && cfg.spec.ahc_tde.learn_below > 0.0;
+        let waits_to_learn =
+            cfg.kind == ControllerKind::AhcTde && cfg.spec.ahc_tde.learn_below > 0.0;
         Ok(Self {
             cfg,
             btp,

@@ -1160,8 +1160,20 @@ impl Scenario {
         )?;
         range("controller.ahc_tde.w_max", a.w_max, 0.0, 1e12, "")?;
         optional_hz("controller.ahc_tde.error_filter_hz", a.error_filter_hz)?;
-        range("controller.ahc_tde.learn_below", a.learn_below, 0.0, 1e3, "rad")?;
-        range("controller.ahc_tde.learn_after_s", a.learn_after_s, 0.0, 1e4, "s")?;
+        range(
+            "controller.ahc_tde.learn_below",
+            a.learn_below,
+            0.0,
+            1e3,
+            "rad",
+        )?;
+        range(
+            "controller.ahc_tde.learn_after_s",
+            a.learn_after_s,
+            0.0,
+            1e4,
+            "s",
+        )?;
         range(
             "controller.ahc_tde.dead_zone",
             a.dead_zone,

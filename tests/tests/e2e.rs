@@ -314,7 +314,7 @@ fn omm_run_lockstep_smoke_writes_the_merged_summary() {
     let rearm = u64::from(omm_controller::config::ControllerConfig::default().rearm_good_states);
     assert_eq!(u64_of(&s, "hold_cycles"), rearm - 1, "{s}");
     assert_eq!(u64_of(&s["plant"], "states_answered"), 12_001, "{s}");
-    // Tracking over 10..12 s: AHC keeps every arm joint within 0.1 rad RMS
+    // Tracking over 10..12 s: the default controller (TDE) keeps every arm joint within 0.1 rad RMS
     // (CTC's RMS on this scenario is 0.26 / 0.27 / 0.50 rad, docs/controller.md)
     // and the platform, a kinematic loop on the wheels, within 1 mm.
     let rms = f64s(&s["tracking"]["rms_after_settle"]);
@@ -336,7 +336,8 @@ fn omm_run_lockstep_smoke_writes_the_merged_summary() {
         }
     }
     assert_eq!(s["mode"], "lockstep");
-    assert_eq!(s["controller"], "ahc");
+    // omm run's default controller (docs/controller.md, "Which controller omm ships").
+    assert_eq!(s["controller"], "tde");
     assert!(
         s["speed_x_realtime"].as_f64().is_some_and(|v| v > 0.0),
         "{s}"
