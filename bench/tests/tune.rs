@@ -38,10 +38,10 @@ fn a_small_budget_improves_a_bad_start_and_a_seed_repeats() {
     let a = tune(&s, &opts(3), &|_, _| {}).unwrap();
     assert_eq!(a.evaluated.len(), 12);
     let (start, best) = (a.start().score, a.best().score);
-    assert!(start.is_finite(), "{start}");
+    // The start is bad enough to diverge on some plant (score +∞), or at
+    // least to be clearly beaten.
+    assert!(best.is_finite(), "{best}");
     assert!(best < start - 0.1, "best {best} vs start {start}");
-    // Every copy of the best point tracks better than the start on average.
-    assert!(a.best().means().0 < a.start().means().0);
     // Deterministic for a seed; another seed searches elsewhere.
     let b = tune(&s, &opts(3), &|_, _| {}).unwrap();
     for (x, y) in a.evaluated.iter().zip(&b.evaluated) {

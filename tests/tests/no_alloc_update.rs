@@ -1,5 +1,5 @@
 //! `ArmLaw::update` must not touch the heap: a counting global allocator
-//! (this test binary only) over 10 000+ steps of AHC, CTC and TDE, with the
+//! (this test binary only) over 10 000+ steps of AHC, CTC, TDE and AHC-TDE, with the
 //! plant simulator in between (its step is real-time safe too), on the
 //! paper scenario and on the realistic one (sensor and actuator models);
 //! the same with the trajectory follower (`omm_controller::trajectory`)
