@@ -488,11 +488,11 @@ mod tests {
     fn ahc_tde_with_zero_learning_rate_is_tde_bit_for_bit() {
         let mut s = Scenario::paper();
         s.controller.ahc_tde.gamma = 0.0;
-        let mk = |kind| {
+        fn mk(s: &Scenario, kind: ControllerKind) -> ArmLaw {
             ArmLaw::new(LawConfig::new(kind, &s.controller, &s.trajectory, s.period_s).unwrap())
                 .unwrap()
-        };
-        let (mut tde, mut ahc_tde) = (mk(ControllerKind::Tde), mk(ControllerKind::AhcTde));
+        }
+        let (mut tde, mut ahc_tde) = (mk(&s, ControllerKind::Tde), mk(&s, ControllerKind::AhcTde));
         for (st, t) in states(3000) {
             let a = tde.update(&st, t);
             let b = ahc_tde.update(&st, t);
@@ -503,7 +503,7 @@ mod tests {
         // With learning the network acts: the torques part.
         s.controller.ahc_tde.gamma = 200.0;
         s.controller.ahc_tde.learn_below = 0.0; // these states are ~1 rad off
-        let (mut tde, mut ahc_tde) = (mk(ControllerKind::Tde), mk(ControllerKind::AhcTde));
+        let (mut tde, mut ahc_tde) = (mk(&s, ControllerKind::Tde), mk(&s, ControllerKind::AhcTde));
         let mut differ = 0;
         for (st, t) in states(3000) {
             let a = tde.update(&st, t);
