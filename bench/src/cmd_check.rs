@@ -128,7 +128,7 @@ pub fn check(path: &Path, kind: Kind) -> Result<String, String> {
             .map(|c| format!("{} mode, robot '{}'", c.mode.name(), c.robot))
             .map_err(|e| e.to_string()),
         Kind::Sweep => omm_bench::sweep::load(path)
-            .map(|l| format!("{} row(s) × {} controller(s)", l.rows.len(), l.kinds.len())),
+            .map(|l| format!("{} row(s) × {} controller(s)", l.rows, l.controllers)),
         Kind::Trajectory => crate::cmd_trajectory::load(path).map(|p| {
             format!(
                 "{} point(s) over {:.3} s",

@@ -30,9 +30,11 @@ pub struct Args {
     /// `paper` (Section IV, built in) or a scenario TOML file.
     #[arg(long, default_value = "paper")]
     scenario: String,
-    /// The arm law: `ahc` (adaptive hybrid control), `ctc` (computed
-    /// torque, the baseline) or `tde` (time-delay estimation).
-    #[arg(long, default_value = "ahc",
+    /// `tde` (default: time-delay estimation, the controller that measures
+    /// best on perturbed plants, docs/controller.md "Which controller omm
+    /// ships"), `ahc` (the paper's adaptive hybrid control), `ahc-tde` (TDE
+    /// with an RBF network learning its error) or `ctc`.
+    #[arg(long, default_value = "tde",
           value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(|k| k.name())))]
     controller: String,
     /// `realtime` (both free-run at 1 kHz), `paced` (the plant's 1 kHz cycle

@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! omm-controller [--config FILE] [--robot NAME] [--scenario paper|FILE]
-//!                [--controller ahc|ctc|tde] [--mode realtime|paced|lockstep]
+//!                [--controller ahc|ctc|tde|ahc-tde] [--mode realtime|paced|lockstep]
 //!                [--reference scenario|trajectory]
 //!                [--duration S] [--out DIR] [--cpu N|none] [--priority P]
 //!                [--domain NAME]
@@ -82,7 +82,8 @@ struct Cli {
     #[arg(long, value_name = "paper|FILE")]
     scenario: Option<String>,
     /// The arm law: `ahc` (adaptive hybrid control), `ctc` (computed
-    /// torque) or `tde` (time-delay estimation) [default: ahc].
+    /// torque) `tde` (time-delay estimation) or `ahc-tde` (TDE with an RBF network
+    /// learning its error) [default: ahc].
     #[arg(long, value_name = "KIND",
           value_parser = clap::builder::PossibleValuesParser::new(ControllerKind::ALL.map(|k| k.name())))]
     controller: Option<String>,
