@@ -4,12 +4,14 @@
 //! FILE is CSV or TOML (chosen by the extension `.toml`, else CSV):
 //!
 //! * CSV: a header `t,x,y,theta_b,theta1,theta2,theta3`, optionally followed
-//!   by the six rate columns `xd,yd,theta_bd,theta1d,theta2d,theta3d`; one
-//!   point per line; `t` [s] from the start, strictly increasing, ≥ 0;
+//!   by the six rate columns `xd,yd,theta_bd,theta1d,theta2d,theta3d` and
+//!   then optionally the six acceleration columns
+//!   `xdd,ydd,theta_bdd,theta1dd,theta2dd,theta3dd`; one point per line; `t` [s] from the start, strictly increasing, ≥ 0;
 //!   positions [m, rad], rates [m/s, rad/s]. Blank lines and lines starting
 //!   with `#` are skipped.
 //! * TOML: `[[point]]` tables with `t = 1.0`, `q = [6 numbers]` and
-//!   optionally `qd = [6 numbers]` (on every point or on none).
+//!   optionally `qd = [6 numbers]` and, with it, `qdd = [6 numbers]` (each on
+//!   every point or on none).
 //!
 //! A bad file stops the command with `FILE:LINE:COLUMN: what is wrong`.
 //!
@@ -25,7 +27,7 @@
 use crate::cli::CliError;
 use omm_shared::abi::{
     qos, refusal_reason_name, status_service, trajectory_service, validate_robot_name,
-    ControllerStatus, Trajectory, DEFAULT_ROBOT, REFERENCE_TRAJECTORY, TRAJ_FLAG_QD,
+    ControllerStatus, Trajectory, DEFAULT_ROBOT, REFERENCE_TRAJECTORY, TRAJ_FLAG_QD, TRAJ_FLAG_QDD,
     TRAJ_MAX_POINTS,
 };
 use omm_shared::ipc::{self, Channel, IpcError};
@@ -85,6 +87,8 @@ pub struct Point {
     pub q: [f64; 6],
     /// Rates, if the file gives them [m/s, rad/s].
     pub qd: Option<[f64; 6]>,
+    /// Accelerations, if the file gives them (only with rates) [m/s², rad/s²].
+    pub qdd: Option<[f64; 6]>,
     /// Line in the file (1-based).
     pub line: usize,
 }
@@ -93,6 +97,15 @@ pub struct Point {
 pub const CSV_HEADER: [&str; 7] = ["t", "x", "y", "theta_b", "theta1", "theta2", "theta3"];
 /// CSV rate columns (optional, after the positions).
 pub const CSV_RATES: [&str; 6] = ["xd", "yd", "theta_bd", "theta1d", "theta2d", "theta3d"];
+/// CSV acceleration columns (optional, after the rates).
+pub const CSV_ACCELS: [&str; 6] = [
+    "xdd",
+    "ydd",
+    "theta_bdd",
+    "theta1dd",
+    "theta2dd",
+    "theta3dd",
+];
 
 fn at(file: &str, line: usize, col: usize, msg: impl std::fmt::Display) -> String {
     format!("{file}:{line}:{col}: {msg}")
@@ -113,12 +126,20 @@ pub fn parse_csv(text: &str, origin: &str) -> Result<Vec<Point>, String> {
     };
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
     let with_rates: Vec<&str> = CSV_HEADER.iter().chain(CSV_RATES.iter()).copied().collect();
+    let with_accels: Vec<&str> = with_rates
+        .iter()
+        .chain(CSV_ACCELS.iter())
+        .copied()
+        .collect();
+    let accels = names == with_accels;
     let rates = if names == CSV_HEADER {
         false
-    } else if names == with_rates {
+    } else if names == with_rates || accels {
         true
     } else {
-        let expect = if names.len() > 7 {
+        let expect = if names.len() > 13 {
+            &with_accels[..]
+        } else if names.len() > 7 {
             &with_rates[..]
         } else {
             &CSV_HEADER[..]
@@ -133,13 +154,20 @@ pub fn parse_csv(text: &str, origin: &str) -> Result<Vec<Point>, String> {
             hline,
             col + 1,
             format!(
-                "header must be {} (optionally followed by {}), got '{header}'",
+                "header must be {} (optionally followed by {}, and then by {}), got '{header}'",
                 CSV_HEADER.join(","),
-                CSV_RATES.join(",")
+                CSV_RATES.join(","),
+                CSV_ACCELS.join(",")
             ),
         ));
     };
-    let ncol = if rates { 13 } else { 7 };
+    let ncol = if accels {
+        19
+    } else if rates {
+        13
+    } else {
+        7
+    };
     let mut pts: Vec<Point> = Vec::new();
     for (ln, l) in lines {
         let cells: Vec<&str> = l.split(',').map(str::trim).collect();
@@ -151,12 +179,14 @@ pub fn parse_csv(text: &str, origin: &str) -> Result<Vec<Point>, String> {
                 format!("expected {ncol} columns, got {}", cells.len()),
             ));
         }
-        let mut v = [0.0; 13];
+        let mut v = [0.0; 19];
         for (c, cell) in cells.iter().enumerate() {
             let name = if c < 7 {
                 CSV_HEADER[c]
-            } else {
+            } else if c < 13 {
                 CSV_RATES[c - 7]
+            } else {
+                CSV_ACCELS[c - 13]
             };
             let x: f64 = cell.parse().map_err(|_| {
                 at(
@@ -180,6 +210,7 @@ pub fn parse_csv(text: &str, origin: &str) -> Result<Vec<Point>, String> {
             t: v[0],
             q: core::array::from_fn(|i| v[1 + i]),
             qd: rates.then(|| core::array::from_fn(|i| v[7 + i])),
+            qdd: accels.then(|| core::array::from_fn(|i| v[13 + i])),
             line: ln,
         };
         check_time(&pts, &p, origin, 1)?;
@@ -228,6 +259,7 @@ struct TomlPoint {
     t: toml::Spanned<f64>,
     q: toml::Spanned<Vec<f64>>,
     qd: Option<toml::Spanned<Vec<f64>>>,
+    qdd: Option<toml::Spanned<Vec<f64>>>,
 }
 
 /// (line, column), 1-based, of byte `offset` in `text`.
@@ -249,6 +281,7 @@ pub fn parse_toml(text: &str, origin: &str) -> Result<Vec<Point>, String> {
     })?;
     let mut pts: Vec<Point> = Vec::new();
     let first_has_qd = f.point.first().is_some_and(|p| p.qd.is_some());
+    let first_has_qdd = f.point.first().is_some_and(|p| p.qdd.is_some());
     for tp in &f.point {
         let (line, tcol) = line_col(text, tp.t.span().start);
         let vec6 = |v: &toml::Spanned<Vec<f64>>, name: &str| -> Result<[f64; 6], String> {
@@ -285,11 +318,29 @@ pub fn parse_toml(text: &str, origin: &str) -> Result<Vec<Point>, String> {
                 "qd must be given on every point or on none",
             ));
         }
+        let qdd = match &tp.qdd {
+            Some(v) => Some(vec6(v, "qdd")?),
+            None => None,
+        };
+        if qdd.is_some() != first_has_qdd || (qdd.is_some() && qd.is_none()) {
+            return Err(at(
+                origin,
+                line,
+                1,
+                "qdd must be given on every point or on none, and only with qd",
+            ));
+        }
         let t = *tp.t.get_ref();
         if !t.is_finite() {
             return Err(at(origin, line, tcol, format!("t = {t} is not finite")));
         }
-        let p = Point { t, q, qd, line };
+        let p = Point {
+            t,
+            q,
+            qd,
+            qdd,
+            line,
+        };
         check_time(&pts, &p, origin, tcol)?;
         pts.push(p);
     }
@@ -344,12 +395,19 @@ pub fn message(
         TRAJ_FLAG_QD
     } else {
         0
+    } | if pts[first].qdd.is_some() {
+        TRAJ_FLAG_QDD
+    } else {
+        0
     };
     for (k, p) in pts[first..end].iter().enumerate() {
         m.time_from_start_ns[k] = ((p.t - t_base) * 1e9).round() as u64;
         m.q[k] = p.q;
         if let Some(qd) = p.qd {
             m.qd[k] = qd;
+        }
+        if let Some(qdd) = p.qdd {
+            m.qdd[k] = qdd;
         }
     }
     m
@@ -695,6 +753,7 @@ mod tests {
                 t: k as f64 * 0.1,
                 q: [k as f64; 6],
                 qd: None,
+                qdd: None,
                 line: k + 2,
             })
             .collect();

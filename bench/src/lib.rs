@@ -3,6 +3,7 @@
 //! process type of `omm run`, `omm bench` and the integration tests.
 
 pub mod holds;
+pub mod ident;
 pub mod plot;
 pub mod procs;
 pub mod progress;

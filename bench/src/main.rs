@@ -13,6 +13,7 @@ use cli::CliError;
 
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
+mod cmd_identify;
 mod cmd_model;
 mod cmd_monitor;
 mod cmd_record;
@@ -50,6 +51,8 @@ enum Command {
     Trajectory(cmd_trajectory::Args),
     /// Watch a running robot live: TUI, or --json lines, or --once (omm/<robot>/status).
     Monitor(cmd_monitor::Args),
+    /// The robot's own dynamic parameters from its flight record; `excite` writes the trajectory to record.
+    Identify(cmd_identify::Args),
     /// Relay telemetry between iceoryx2 domains/hosts over Zenoh (runs omm-tunnel; see docs/monitor.md).
     Tunnel(cmd_tunnel::Args),
 }
@@ -70,5 +73,6 @@ fn main() -> Result<ExitCode, CliError> {
         Command::Replay(args) => cmd_replay::run(args),
         Command::Monitor(args) => cmd_monitor::run(args),
         Command::Tunnel(args) => cmd_tunnel::run(args),
+        Command::Identify(args) => cmd_identify::run(args),
     }
 }

@@ -225,25 +225,53 @@ impl Disturbance {
     }
 }
 
-/// Robot parameters in a scenario: a preset name (`"nominal"`, `"actual"`)
+/// Robot parameters in a scenario: a preset name (`"nominal"`, `"actual"`),
+/// a parameter file (`"FILE.toml"`, the schema of `omm model --params`, e.g.
+/// written by `omm identify`; relative to the scenario file that names it),
 /// or a full table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]
 pub enum ParamsSpec {
-    /// `"nominal"` (TABLE I NV) or `"actual"` (TABLE I AV).
+    /// `"nominal"` (TABLE I NV), `"actual"` (TABLE I AV) or a file name.
     Preset(String),
     /// A full parameter table.
     Table(Box<RobotParams>),
 }
 
 impl ParamsSpec {
+    /// Whether a preset string names a parameter file rather than a preset.
+    fn is_file(name: &str) -> bool {
+        RobotParams::preset(name).is_none()
+            && (name.ends_with(".toml") || name.contains('/') || Path::new(name).exists())
+    }
+
+    /// A file name becomes the table it holds (validated), read relative to
+    /// `base` (the directory of the file that names it; the working
+    /// directory when `None`). Presets and tables stay as they are.
+    pub fn load_file(&mut self, field: &str, base: Option<&Path>) -> Result<(), ScenarioError> {
+        if let Self::Preset(name) = self {
+            if Self::is_file(name) {
+                let path = match base {
+                    Some(b) if Path::new(name.as_str()).is_relative() => b.join(name.as_str()),
+                    _ => Path::new(name.as_str()).to_path_buf(),
+                };
+                let p = RobotParams::from_toml_file(&path)
+                    .map_err(|e| ScenarioError::invalid(field, format!("= \"{name}\": {e}")))?;
+                *self = Self::Table(Box::new(p));
+            }
+        }
+        Ok(())
+    }
+
     /// The parameters, validated; `field` names the key in errors.
     pub fn resolve(&self, field: &str) -> Result<RobotParams, ScenarioError> {
         match self {
+            Self::Preset(name) if Self::is_file(name) => RobotParams::from_toml_file(Path::new(name))
+                .map_err(|e| ScenarioError::invalid(field, format!("= \"{name}\": {e}"))),
             Self::Preset(name) => RobotParams::preset(name).ok_or_else(|| {
                 ScenarioError::invalid(
                     field,
-                    format!("'{name}' is not a preset: use \"nominal\", \"actual\" or a table"),
+                    format!("'{name}' is not a preset: use \"nominal\", \"actual\", a FILE.toml or a table"),
                 )
             }),
             Self::Table(p) => {
@@ -860,13 +888,30 @@ impl Scenario {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path)
             .map_err(|e| ScenarioError::new(&origin, "", format!("cannot read: {e}")))?;
-        Self::from_toml_str(&text, &origin)
+        Self::from_toml_str_in(&text, &origin, path.parent())
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
+    /// Parameter files (`model = "FILE.toml"`) are read relative to the
+    /// working directory.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let s: Self = toml::from_str(text)
+        Self::from_toml_str_in(text, origin, None)
+    }
+
+    /// [`Scenario::from_toml_str`], parameter files read relative to `base`.
+    /// They are loaded into tables, so the scenario a run records is whole.
+    pub fn from_toml_str_in(
+        text: &str,
+        origin: &str,
+        base: Option<&Path>,
+    ) -> Result<Self, ScenarioError> {
+        let mut s: Self = toml::from_str(text)
             .map_err(|e| ScenarioError::new(origin, "", e.to_string().trim().replace('\n', " ")))?;
+        s.controller
+            .model
+            .load_file("controller.model", base)
+            .and_then(|_| s.plant.params.load_file("plant.params", base))
+            .map_err(|e| e.with_origin(origin))?;
         s.validate().map_err(|e| e.with_origin(origin))?;
         Ok(s)
     }
@@ -1335,6 +1380,52 @@ mod tests {
 #[cfg(test)]
 mod file_tests {
     use super::*;
+
+    #[test]
+    fn a_model_file_is_read_relative_to_the_scenario_that_names_it() {
+        let dir = std::env::temp_dir().join(format!("omm-model-file-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        let mut p = RobotParams::actual();
+        p.link2.mass = 3.3;
+        std::fs::write(dir.join("sub/ident.toml"), toml::to_string(&p).unwrap()).unwrap();
+        let base =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../config/paper.toml"))
+                .unwrap();
+        let text = base.replace("model = \"nominal\"", "model = \"sub/ident.toml\"");
+        assert_ne!(text, base);
+        std::fs::write(dir.join("s.toml"), &text).unwrap();
+        let s = Scenario::from_toml_file(&dir.join("s.toml")).unwrap();
+        assert_eq!(s.controller.model.resolve("controller.model").unwrap(), p);
+        // Recorded whole: the serialised scenario holds the table.
+        let back = Scenario::from_toml_str(&toml::to_string(&s).unwrap(), "x").unwrap();
+        assert_eq!(
+            back.controller.model.resolve("controller.model").unwrap(),
+            p
+        );
+        // A missing or bad file names the field and the file.
+        std::fs::write(
+            dir.join("s2.toml"),
+            text.replace("sub/ident.toml", "nope.toml"),
+        )
+        .unwrap();
+        let e = Scenario::from_toml_file(&dir.join("s2.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("controller.model") && e.contains("nope.toml"),
+            "{e}"
+        );
+        p.link1.inertia = 0.01;
+        std::fs::write(dir.join("sub/ident.toml"), toml::to_string(&p).unwrap()).unwrap();
+        let e = Scenario::from_toml_file(&dir.join("s.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("controller.model") && e.contains("link1.inertia"),
+            "{e}"
+        );
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn config_realistic_toml_loads_and_keeps_the_paper_ideal_sensors_elsewhere() {
