@@ -283,6 +283,9 @@ fn a_record_of_the_paper_sinusoids_is_refused_as_poorly_excited() {
         run.join("plant/record.mcap").to_str().unwrap(),
         "--out",
         p.to_str().unwrap(),
+        // The start-up swing from q(0) to q_d(0) is not the sinusoids.
+        "--from",
+        "10",
     ]);
     let e = String::from_utf8_lossy(&o.stderr);
     println!("{e}");

@@ -671,7 +671,7 @@ pub fn fit(param: Param, d: &Design, s: &Samples, huber: bool) -> Result<Fit, St
     for j in 0..3 {
         if rows[j] < 2 * N_FRIC + 10 {
             return Err(format!(
-                "too little motion of {}: {} usable samples with |rate| ≥ the threshold (need ≥ {})",
+                "poorly excited: too little motion of {}: {} usable samples with |rate| ≥ the threshold (need ≥ {}); its friction parameters cannot be identified",
                 JOINTS[j],
                 rows[j],
                 2 * N_FRIC + 10
