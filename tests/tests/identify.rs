@@ -293,9 +293,6 @@ fn a_record_of_the_paper_sinusoids_is_refused_as_poorly_excited() {
     println!("{e}");
     assert!(!o.status.success());
     assert_eq!(e.lines().count(), 1, "{e}");
-    assert!(
-        e.contains("poorly excited") && e.contains("theta"),
-        "{e}"
-    );
+    assert!(e.contains("poorly excited") && e.contains("theta"), "{e}");
     assert!(!p.exists());
 }
