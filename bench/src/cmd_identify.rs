@@ -386,7 +386,7 @@ fn identify_records(a: &FitArgs, recs: &[RecordData]) -> Result<ExitCode, CliErr
     // Poorly excited: nearly dependent columns, or link parameters whose
     // standard error is a large part of their value (too little signal).
     let vague: Vec<String> = (0..N_ROD)
-        .filter(|&i| !(fit.se[i] <= ident::REL_SE_LIMIT * fit.theta[i].abs()))
+        .filter(|&i| fit.se[i].is_nan() || fit.se[i] > ident::REL_SE_LIMIT * fit.theta[i].abs())
         .map(|i| {
             format!(
                 "{} (±{:.0} %)",
