@@ -4,6 +4,7 @@
 
 pub mod holds;
 pub mod perturb;
+pub mod ident;
 pub mod plot;
 pub mod procs;
 pub mod progress;

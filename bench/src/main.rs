@@ -14,6 +14,7 @@ use cli::CliError;
 // ADD A SUBCOMMAND (1/3): its module.
 mod cmd_bench;
 mod cmd_check;
+mod cmd_identify;
 mod cmd_model;
 mod cmd_monitor;
 mod cmd_record;
@@ -57,6 +58,8 @@ enum Command {
     Trajectory(cmd_trajectory::Args),
     /// Watch a running robot live: TUI, or --json lines, or --once (omm/<robot>/status).
     Monitor(cmd_monitor::Args),
+    /// The robot's own dynamic parameters from its flight record; `excite` writes the trajectory to record.
+    Identify(cmd_identify::Args),
     /// Relay telemetry between iceoryx2 domains/hosts over Zenoh (runs omm-tunnel; see docs/monitor.md).
     Tunnel(cmd_tunnel::Args),
     /// ROS 2 bridge: /joint_states, /diagnostics, tracking error; JointTrajectory in with a flag (docs/ros2.md).
@@ -94,5 +97,6 @@ fn run() -> Result<ExitCode, CliError> {
         Command::Monitor(args) => cmd_monitor::run(args),
         Command::Tunnel(args) => cmd_tunnel::run(args),
         Command::Ros2(args) => cmd_ros2::run(args),
+        Command::Identify(args) => cmd_identify::run(args),
     }
 }
