@@ -10,7 +10,8 @@ use std::process::ExitCode;
 #[derive(Debug, clap::Args)]
 #[command(disable_help_flag = true)]
 pub struct Args {
-    /// Arguments of omm-tunnel, e.g. --export --domain A --listen tcp/0.0.0.0:7447.
+    /// Arguments of omm-tunnel, e.g. --export --domain A --listen tcp/127.0.0.1:7447
+    /// (between hosts: tls/… with --tls-cert, --tls-key, --tls-ca, --tls-peer-cn).
     #[arg(
         trailing_var_arg = true,
         allow_hyphen_values = true,
