@@ -737,7 +737,10 @@ fn mutual_tls_refuses_strangers_and_only_the_exports_certificate_puts_status() {
                 .expect("the rogue's certificate is of the right CA: TLS lets it connect")
         })
         .collect();
-    let sub = rogues[0].declare_subscriber("omm/**").wait().unwrap();
+    // A third session of the rogue certificate only listens (a session
+    // also receives its own puts), on the export, which relays the robot's status.
+    let listener = tls_rogue("peer", &ep, &dir, Some("rogue"), "ca").unwrap();
+    let sub = listener.declare_subscriber("omm/**").wait().unwrap();
     let n = watch_b.own();
     for i in 0..100u64 {
         forged.seq = MARK + i;
@@ -783,6 +786,10 @@ fn help_and_examples_show_loopback_or_tls_never_plain_tcp_on_all_addresses() {
     )
     .unwrap();
     assert!(!doc.contains("tcp/0.0.0.0"), "docs/monitor.md shows plain TCP on 0.0.0.0");
+    let readme =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md"))
+            .unwrap();
+    assert!(!readme.contains("tcp/0.0.0.0"), "README.md shows plain TCP on 0.0.0.0");
     // Plain TCP on an address that is not loopback: a warning at start.
     let iso = Isolation::new("warn");
     let out = temp_dir("tunnel-warn");
