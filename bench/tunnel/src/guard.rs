@@ -19,7 +19,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
 use omm_shared::abi::{Command, ControllerStatus, PlantState};
-use omm_shared::ipc::{self, Ipc, IoxConfig};
+use omm_shared::ipc::{self, IoxConfig, Ipc};
 
 /// Publishers of `service` that belong to this process (not a sign of a robot).
 pub type Own<'a> = &'a dyn Fn(&str) -> usize;

@@ -190,7 +190,9 @@ fn tls_of(cli: &Cli) -> Result<Option<zconf::Tls>, String> {
     match (&cli.tls_cert, &cli.tls_key, &cli.tls_ca) {
         (None, None, None) => {
             if !cli.tls_peer_cn.is_empty() {
-                return Err("command line --tls-peer-cn: needs --tls-cert, --tls-key and --tls-ca".into());
+                return Err(
+                    "command line --tls-peer-cn: needs --tls-cert, --tls-key and --tls-ca".into(),
+                );
             }
             Ok(None)
         }
@@ -232,10 +234,12 @@ fn keys(robots: &[String], topic: &str) -> Vec<String> {
 
 fn run(cli: &Cli) -> Result<(), Fail> {
     if cli.import && cli.domain.is_none() {
-        return Err("--import needs --domain NAME, a domain of its own (without it, it would \
+        return Err(
+            "--import needs --domain NAME, a domain of its own (without it, it would \
                     publish into the default domain, where the robot may run); then watch it \
                     with omm monitor --domain NAME"
-            .into());
+                .into(),
+        );
     }
     if let Some(d) = &cli.domain {
         ipc::set_domain(d).map_err(|e| format!("command line --domain: {e}"))?;
@@ -245,7 +249,9 @@ fn run(cli: &Cli) -> Result<(), Fail> {
             .map_err(|e| format!("command line --robot: {e}"))?;
     }
     check_range("--rate", cli.rate, 0.1, 1000.0, "Hz")?;
-    let state_rate = cli.state_rate.unwrap_or(if cli.import { 100.0 } else { 0.0 });
+    let state_rate = cli
+        .state_rate
+        .unwrap_or(if cli.import { 100.0 } else { 0.0 });
     check_range("--state-rate", state_rate, 0.0, 100.0, "Hz")?;
     if !(1..=64).contains(&cli.max_robots) {
         return Err(format!(
@@ -261,9 +267,7 @@ fn run(cli: &Cli) -> Result<(), Fail> {
         return Err("--forward-trajectory belongs to --import".into());
     }
     if cli.listen.is_empty() && cli.connect.is_empty() {
-        return Err(
-            "give at least one --listen or --connect endpoint (scouting is off)".into(),
-        );
+        return Err("give at least one --listen or --connect endpoint (scouting is off)".into());
     }
     let tls = tls_of(cli)?;
     for (flag, eps) in [("--listen", &cli.listen), ("--connect", &cli.connect)] {
@@ -644,8 +648,7 @@ fn import(
                 dropped.bad += 1;
                 continue;
             };
-            let Some(x) = imported(cli, &mut robots, &r, node, &mut dropped, &mut said_full)
-            else {
+            let Some(x) = imported(cli, &mut robots, &r, node, &mut dropped, &mut said_full) else {
                 continue;
             };
             if !x.status_bucket.take() {
@@ -664,8 +667,7 @@ fn import(
                 dropped.bad += 1;
                 continue;
             };
-            let Some(x) = imported(cli, &mut robots, &r, node, &mut dropped, &mut said_full)
-            else {
+            let Some(x) = imported(cli, &mut robots, &r, node, &mut dropped, &mut said_full) else {
                 continue;
             };
             if !x.state_bucket.take() {

@@ -204,9 +204,18 @@ mod tests {
 
     #[test]
     fn endpoints_are_checked_and_plain_tcp_off_loopback_warns() {
-        assert_eq!(check_endpoint("--listen", "tcp/127.0.0.1:7447", false), Ok(None));
-        assert_eq!(check_endpoint("--listen", "tcp/[::1]:7447", false), Ok(None));
-        assert_eq!(check_endpoint("--listen", "tcp/localhost:7447", false), Ok(None));
+        assert_eq!(
+            check_endpoint("--listen", "tcp/127.0.0.1:7447", false),
+            Ok(None)
+        );
+        assert_eq!(
+            check_endpoint("--listen", "tcp/[::1]:7447", false),
+            Ok(None)
+        );
+        assert_eq!(
+            check_endpoint("--listen", "tcp/localhost:7447", false),
+            Ok(None)
+        );
         assert!(check_endpoint("--listen", "tcp/0.0.0.0:7447", false)
             .unwrap()
             .unwrap()
@@ -214,7 +223,10 @@ mod tests {
         assert!(check_endpoint("--connect", "tcp/192.168.1.10:7447", false)
             .unwrap()
             .is_some());
-        assert_eq!(check_endpoint("--listen", "tls/0.0.0.0:7447", true), Ok(None));
+        assert_eq!(
+            check_endpoint("--listen", "tls/0.0.0.0:7447", true),
+            Ok(None)
+        );
         assert!(check_endpoint("--listen", "tcp/127.0.0.1:7447", true)
             .unwrap_err()
             .contains("plain TCP"));

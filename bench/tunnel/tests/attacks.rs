@@ -19,12 +19,12 @@
 //! Behaviour only: the durations are bounds after which the test gives up,
 //! or the length of an attack.
 
+use iceoryx2::prelude::SemanticString as _;
+use iceoryx2::service::Service as _;
 use omm_shared::abi::{
     command_service, qos, state_service, status_service, trajectory_service, Command,
     ControllerStatus, PlantState, Trajectory,
 };
-use iceoryx2::prelude::SemanticString as _;
-use iceoryx2::service::Service as _;
 use omm_shared::ipc::{self, Channel, Ipc};
 use omm_tests::{bin_path, poll_until, read_json, temp_dir, Isolation, Spawned};
 use std::path::{Path, PathBuf};
@@ -126,9 +126,12 @@ impl Watch {
         let (domain, robot) = (domain.to_string(), robot.to_string());
         let thread = std::thread::spawn(move || {
             let node = ipc::create_node("omm-test-watch", &domain_config(&domain)).unwrap();
-            let status =
-                Channel::<ControllerStatus>::open(&node, &status_service(&robot), qos::MAX_PUBLISHERS)
-                    .unwrap();
+            let status = Channel::<ControllerStatus>::open(
+                &node,
+                &status_service(&robot),
+                qos::MAX_PUBLISHERS,
+            )
+            .unwrap();
             let state =
                 Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
                     .unwrap();
@@ -246,7 +249,17 @@ fn payloads(robot_seq: u64) -> Vec<(Vec<u8>, Option<&'static str>)> {
         v.push((b.clone(), Some(name)));
         v.push((b, Some("omm::Wrong.v0")));
     }
-    for n in [0, 1, 112, 232, 320, 9760, 16 * 1024 + 1, 70_000, (1 << 20) + 1] {
+    for n in [
+        0,
+        1,
+        112,
+        232,
+        320,
+        9760,
+        16 * 1024 + 1,
+        70_000,
+        (1 << 20) + 1,
+    ] {
         for name in [
             None,
             Some(Command::TYPE_NAME),
@@ -292,16 +305,34 @@ fn a_rogue_client_on_the_export_gets_nothing_into_the_robot_or_the_monitor() {
     let watch_b = Watch::new(&b, &robot, false);
     let mut run = Cmd::new(&omm);
     run.args([
-        "run", "--mode", "lockstep", "--duration", "100000", "--domain", &a, "--robot", &robot,
+        "run",
+        "--mode",
+        "lockstep",
+        "--duration",
+        "100000",
+        "--domain",
+        &a,
+        "--robot",
+        &robot,
     ])
     .arg("--out")
     .arg(out.join("run"));
     let mut run = Spawned::start("omm run", run, out.join("run.log"));
     let mut exp = tunnel();
-    exp.args(["--export", "--domain", &a, "--robot", &robot, "--listen", &ep]);
+    exp.args([
+        "--export", "--domain", &a, "--robot", &robot, "--listen", &ep,
+    ]);
     let mut exp = Spawned::start("tunnel export", exp, out.join("export.log"));
     let mut imp = tunnel();
-    imp.args(["--import", "--domain", &b, "--robot", &robot, "--connect", &ep]);
+    imp.args([
+        "--import",
+        "--domain",
+        &b,
+        "--robot",
+        &robot,
+        "--connect",
+        &ep,
+    ]);
     let mut imp = Spawned::start("tunnel import", imp, out.join("import.log"));
 
     // The robot's status crosses to B (so "nothing forged arrived" is not a dead tunnel).
@@ -332,8 +363,14 @@ fn a_rogue_client_on_the_export_gets_nothing_into_the_robot_or_the_monitor() {
                 .wait();
         }
     }
-    eprintln!("rogue: {tried} puts tried on {} keys, {accepted} sent", keys.len());
-    assert!(accepted > tried / 2, "the rogue's puts were sent: {accepted}/{tried}");
+    eprintln!(
+        "rogue: {tried} puts tried on {} keys, {accepted} sent",
+        keys.len()
+    );
+    assert!(
+        accepted > tried / 2,
+        "the rogue's puts were sent: {accepted}/{tried}"
+    );
     // The tunnel still carries the robot's status after the attack.
     let n = watch_b.own();
     watch_b.until_own(n + 3, "statuses crossed to B after the attack");
@@ -342,14 +379,33 @@ fn a_rogue_client_on_the_export_gets_nothing_into_the_robot_or_the_monitor() {
     let (rss_exp1, rss_imp1) = (rss_kb(exp.pid()), rss_kb(imp.pid()));
     drop(rogue);
 
-    assert!(exp.try_status().is_none(), "export alive:\n{}", exp.output());
-    assert!(imp.try_status().is_none(), "import alive:\n{}", imp.output());
-    assert_eq!(watch_a.forged(), 0, "forged samples reached domain A (the robot)");
-    assert_eq!(watch_b.forged(), 0, "forged samples reached domain B (the monitor)");
+    assert!(
+        exp.try_status().is_none(),
+        "export alive:\n{}",
+        exp.output()
+    );
+    assert!(
+        imp.try_status().is_none(),
+        "import alive:\n{}",
+        imp.output()
+    );
+    assert_eq!(
+        watch_a.forged(),
+        0,
+        "forged samples reached domain A (the robot)"
+    );
+    assert_eq!(
+        watch_b.forged(),
+        0,
+        "forged samples reached domain B (the monitor)"
+    );
     eprintln!(
         "RSS before/after the attack [KiB]: export {rss_exp0} -> {rss_exp1}, import {rss_imp0} -> {rss_imp1}"
     );
-    for (who, r0, r1) in [("export", rss_exp0, rss_exp1), ("import", rss_imp0, rss_imp1)] {
+    for (who, r0, r1) in [
+        ("export", rss_exp0, rss_exp1),
+        ("import", rss_imp0, rss_imp1),
+    ] {
         assert!(
             r1 < r0 + 20 * 1024,
             "{who} RSS grew from {r0} KiB to {r1} KiB under the attack"
@@ -357,7 +413,11 @@ fn a_rogue_client_on_the_export_gets_nothing_into_the_robot_or_the_monitor() {
     }
     let last = watch_a.last_status().expect("a status in A");
     assert_eq!(last.traj_accepted, 0, "{last:?}");
-    assert_eq!(last.traj_refused.iter().sum::<u64>(), 0, "refusals: {last:?}");
+    assert_eq!(
+        last.traj_refused.iter().sum::<u64>(),
+        0,
+        "refusals: {last:?}"
+    );
 
     run.signal(libc::SIGINT);
     run.wait(GIVE_UP);
@@ -384,7 +444,10 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
     ipc::init_logging();
 
     // No --domain: refused (it would fall back to the robot's default domain).
-    let o = tunnel().args(["--import", "--connect", &ep]).output().unwrap();
+    let o = tunnel()
+        .args(["--import", "--connect", &ep])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--import needs --domain"), "{err}");
@@ -392,8 +455,8 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
     // A plant alone (no controller) in the test's domain.
     let mut plant = iso.plant("realtime", &out, &["--duration", "60"], "plant.log");
     let node = ipc::create_node("omm-test-refuse", &iso.iox_config()).unwrap();
-    let state = Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS)
-        .unwrap();
+    let state =
+        Channel::<PlantState>::open(&node, &state_service(&robot), qos::MAX_PUBLISHERS).unwrap();
     assert!(
         poll_until(GIVE_UP, || (state.number_of_publishers() > 0).then_some(())).is_some(),
         "the plant publishes:\n{}",
@@ -431,7 +494,15 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
     let a = format!("{}a", iso.prefix);
     let mut run = Cmd::new(bin_path("omm"));
     run.args([
-        "run", "--mode", "paced", "--duration", "30", "--domain", &a, "--robot", &robot,
+        "run",
+        "--mode",
+        "paced",
+        "--duration",
+        "30",
+        "--domain",
+        &a,
+        "--robot",
+        &robot,
     ])
     .arg("--out")
     .arg(out.join("run"));
@@ -447,7 +518,15 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
         run.output()
     );
     let o = tunnel()
-        .args(["--import", "--domain", &a, "--robot", &robot, "--connect", &ep])
+        .args([
+            "--import",
+            "--domain",
+            &a,
+            "--robot",
+            &robot,
+            "--connect",
+            &ep,
+        ])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
@@ -458,7 +537,11 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
             && err.contains("controller"),
         "{err}"
     );
-    assert_eq!(status.number_of_publishers(), 1, "only the controller's status publisher");
+    assert_eq!(
+        status.number_of_publishers(),
+        1,
+        "only the controller's status publisher"
+    );
     drop(run);
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -479,8 +562,8 @@ fn big_puts_are_dropped_and_a_listening_rogue_peer_gets_no_connection_from_the_i
         Channel::<ControllerStatus>::open(&node_a, &status_service(&robot), qos::MAX_PUBLISHERS)
             .unwrap();
     let status_tx = status_a.sender().unwrap();
-    let traj_a = Channel::<Trajectory>::open_trajectory(&node_a, &trajectory_service(&robot))
-        .unwrap();
+    let traj_a =
+        Channel::<Trajectory>::open_trajectory(&node_a, &trajectory_service(&robot)).unwrap();
     let traj_rx = traj_a.receiver().unwrap();
     let watch_b = Watch::new(&b, &robot, false);
 
@@ -510,7 +593,15 @@ fn big_puts_are_dropped_and_a_listening_rogue_peer_gets_no_connection_from_the_i
     })
     .expect("the rogue peer connects to the export");
     let mut imp = tunnel();
-    imp.args(["--import", "--domain", &b, "--robot", &robot, "--connect", &ep]);
+    imp.args([
+        "--import",
+        "--domain",
+        &b,
+        "--robot",
+        &robot,
+        "--connect",
+        &ep,
+    ]);
     let mut imp = Spawned::start("tunnel import", imp, out.join("import.log"));
 
     let mut seq = 0u64;
@@ -527,7 +618,12 @@ fn big_puts_are_dropped_and_a_listening_rogue_peer_gets_no_connection_from_the_i
     let t0 = Instant::now();
     while watch_b.own() < 3 {
         publish(5);
-        assert!(t0.elapsed() < GIVE_UP, "no status crossed:\n{}\n{}", exp.output(), imp.output());
+        assert!(
+            t0.elapsed() < GIVE_UP,
+            "no status crossed:\n{}\n{}",
+            exp.output(),
+            imp.output()
+        );
     }
     let (rss_exp0, rss_imp0) = (rss_kb(exp.pid()), rss_kb(imp.pid()));
 
@@ -570,7 +666,10 @@ fn big_puts_are_dropped_and_a_listening_rogue_peer_gets_no_connection_from_the_i
     eprintln!(
         "RSS before/after 80 puts of 2 MiB [KiB]: export {rss_exp0} -> {rss_exp1}, import {rss_imp0} -> {rss_imp1}"
     );
-    for (who, r0, r1) in [("export", rss_exp0, rss_exp1), ("import", rss_imp0, rss_imp1)] {
+    for (who, r0, r1) in [
+        ("export", rss_exp0, rss_exp1),
+        ("import", rss_imp0, rss_imp1),
+    ] {
         assert!(
             r1 < r0 + 20 * 1024,
             "{who} RSS grew from {r0} KiB to {r1} KiB after 80 puts of 2 MiB"
@@ -615,10 +714,24 @@ fn certificates(dir: &Path) -> PathBuf {
     .unwrap();
     for ca in ["ca", "other-ca"] {
         sh(&[
-            "req", "-x509", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes",
-            "-days", "30", "-subj", &format!("/CN=omm-{ca}"), "-addext",
-            "basicConstraints=critical,CA:TRUE", "-addext",
-            "keyUsage=critical,keyCertSign,cRLSign", "-keyout", &format!("{ca}.key"), "-out",
+            "req",
+            "-x509",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:P-256",
+            "-nodes",
+            "-days",
+            "30",
+            "-subj",
+            &format!("/CN=omm-{ca}"),
+            "-addext",
+            "basicConstraints=critical,CA:TRUE",
+            "-addext",
+            "keyUsage=critical,keyCertSign,cRLSign",
+            "-keyout",
+            &format!("{ca}.key"),
+            "-out",
             &format!("{ca}.pem"),
         ]);
     }
@@ -629,14 +742,35 @@ fn certificates(dir: &Path) -> PathBuf {
         ("foreign", "omm-export", "other-ca"),
     ] {
         sh(&[
-            "req", "-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes", "-subj",
-            &format!("/CN={cn}"), "-keyout", &format!("{file}.key"), "-out",
+            "req",
+            "-newkey",
+            "ec",
+            "-pkeyopt",
+            "ec_paramgen_curve:P-256",
+            "-nodes",
+            "-subj",
+            &format!("/CN={cn}"),
+            "-keyout",
+            &format!("{file}.key"),
+            "-out",
             &format!("{file}.csr"),
         ]);
         sh(&[
-            "x509", "-req", "-in", &format!("{file}.csr"), "-CA", &format!("{ca}.pem"),
-            "-CAkey", &format!("{ca}.key"), "-CAcreateserial", "-days", "30", "-extfile",
-            "leaf.ext", "-out", &format!("{file}.pem"),
+            "x509",
+            "-req",
+            "-in",
+            &format!("{file}.csr"),
+            "-CA",
+            &format!("{ca}.pem"),
+            "-CAkey",
+            &format!("{ca}.key"),
+            "-CAcreateserial",
+            "-days",
+            "30",
+            "-extfile",
+            "leaf.ext",
+            "-out",
+            &format!("{file}.pem"),
         ]);
     }
     dir.to_path_buf()
@@ -654,11 +788,20 @@ fn tls_rogue(
     let mut pairs = vec![
         ("mode", serde_json::json!(mode)),
         ("connect/endpoints", serde_json::json!([connect])),
-        ("transport/link/tls/root_ca_certificate", p(format!("{ca}.pem"))),
+        (
+            "transport/link/tls/root_ca_certificate",
+            p(format!("{ca}.pem")),
+        ),
     ];
     if let Some(c) = cert {
-        pairs.push(("transport/link/tls/connect_certificate", p(format!("{c}.pem"))));
-        pairs.push(("transport/link/tls/connect_private_key", p(format!("{c}.key"))));
+        pairs.push((
+            "transport/link/tls/connect_certificate",
+            p(format!("{c}.pem")),
+        ));
+        pairs.push((
+            "transport/link/tls/connect_private_key",
+            p(format!("{c}.key")),
+        ));
         pairs.push(("transport/link/tls/enable_mtls", serde_json::json!(true)));
     }
     rogue(&pairs)
@@ -684,16 +827,36 @@ fn mutual_tls_refuses_strangers_and_only_the_exports_certificate_puts_status() {
     let watch_b = Watch::new(&b, &robot, false);
 
     let mut exp = tunnel();
-    exp.args(["--export", "--domain", &a, "--robot", &robot, "--listen", &ep])
-        .args(["--tls-cert", &f("export.pem"), "--tls-key", &f("export.key")])
-        .args(["--tls-ca", &f("ca.pem"), "--tls-peer-cn", "omm-monitor"]);
+    exp.args([
+        "--export", "--domain", &a, "--robot", &robot, "--listen", &ep,
+    ])
+    .args([
+        "--tls-cert",
+        &f("export.pem"),
+        "--tls-key",
+        &f("export.key"),
+    ])
+    .args(["--tls-ca", &f("ca.pem"), "--tls-peer-cn", "omm-monitor"]);
     let mut exp = Spawned::start("tunnel export", exp, out.join("export.log"));
     // The import also listens, so that a rogue can try it directly.
     let mut imp = tunnel();
-    imp.args(["--import", "--domain", &b, "--robot", &robot, "--connect", &ep])
-        .args(["--listen", &ip])
-        .args(["--tls-cert", &f("monitor.pem"), "--tls-key", &f("monitor.key")])
-        .args(["--tls-ca", &f("ca.pem"), "--tls-peer-cn", "omm-export"]);
+    imp.args([
+        "--import",
+        "--domain",
+        &b,
+        "--robot",
+        &robot,
+        "--connect",
+        &ep,
+    ])
+    .args(["--listen", &ip])
+    .args([
+        "--tls-cert",
+        &f("monitor.pem"),
+        "--tls-key",
+        &f("monitor.key"),
+    ])
+    .args(["--tls-ca", &f("ca.pem"), "--tls-peer-cn", "omm-export"]);
     let mut imp = Spawned::start("tunnel import", imp, out.join("import.log"));
 
     let mut seq = 0u64;
@@ -721,11 +884,20 @@ fn mutual_tls_refuses_strangers_and_only_the_exports_certificate_puts_status() {
     // Refused at the handshake: no certificate, another CA's, plain TCP.
     for (what, target) in [("export", &ep), ("import", &ip)] {
         let none = tls_rogue("client", target, &dir, None, "ca");
-        assert!(none.is_err(), "{what}: a client without a certificate was accepted");
+        assert!(
+            none.is_err(),
+            "{what}: a client without a certificate was accepted"
+        );
         let other = tls_rogue("client", target, &dir, Some("foreign"), "ca");
-        assert!(other.is_err(), "{what}: a certificate of another CA was accepted");
+        assert!(
+            other.is_err(),
+            "{what}: a certificate of another CA was accepted"
+        );
         let plain = client_to(&target.replace("tls/", "tcp/"));
-        assert!(plain.is_err(), "{what}: plain TCP to the TLS listener was accepted");
+        assert!(
+            plain.is_err(),
+            "{what}: plain TCP to the TLS listener was accepted"
+        );
     }
     // A certificate of the right CA with another name connects, and gets nothing through.
     let mut forged = ControllerStatus::zeroed();
@@ -768,7 +940,10 @@ fn mutual_tls_refuses_strangers_and_only_the_exports_certificate_puts_status() {
         "a forged status reached the import's domain"
     );
     let leaked = std::iter::from_fn(|| sub.try_recv().ok().flatten()).count();
-    assert_eq!(leaked, 0, "the rogue certificate could subscribe to the telemetry");
+    assert_eq!(
+        leaked, 0,
+        "the rogue certificate could subscribe to the telemetry"
+    );
     assert!(exp.try_status().is_none(), "{}", exp.output());
     assert!(imp.try_status().is_none(), "{}", imp.output());
     let _ = std::fs::remove_dir_all(&out);
@@ -780,25 +955,41 @@ fn help_and_examples_show_loopback_or_tls_never_plain_tcp_on_all_addresses() {
     let help = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success());
     assert!(!help.contains("0.0.0.0"), "{help}");
-    assert!(help.contains("tcp/127.0.0.1:7447") && help.contains("tls/"), "{help}");
+    assert!(
+        help.contains("tcp/127.0.0.1:7447") && help.contains("tls/"),
+        "{help}"
+    );
     let doc = std::fs::read_to_string(
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/monitor.md"),
     )
     .unwrap();
-    assert!(!doc.contains("tcp/0.0.0.0"), "docs/monitor.md shows plain TCP on 0.0.0.0");
+    assert!(
+        !doc.contains("tcp/0.0.0.0"),
+        "docs/monitor.md shows plain TCP on 0.0.0.0"
+    );
     let readme =
         std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../README.md"))
             .unwrap();
-    assert!(!readme.contains("tcp/0.0.0.0"), "README.md shows plain TCP on 0.0.0.0");
+    assert!(
+        !readme.contains("tcp/0.0.0.0"),
+        "README.md shows plain TCP on 0.0.0.0"
+    );
     // Plain TCP on an address that is not loopback: a warning at start.
     let iso = Isolation::new("warn");
     let out = temp_dir("tunnel-warn");
     let mut exp = tunnel();
-    exp.args(["--export", "--domain", &iso.prefix, "--connect", "tcp/192.0.2.1:7447"]);
+    exp.args([
+        "--export",
+        "--domain",
+        &iso.prefix,
+        "--connect",
+        "tcp/192.0.2.1:7447",
+    ]);
     let exp = Spawned::start("tunnel export", exp, out.join("export.log"));
     let warned = poll_until(GIVE_UP, || {
         let o = exp.output();
-        o.contains("warning: --connect tcp/192.0.2.1:7447 is plain TCP").then_some(o)
+        o.contains("warning: --connect tcp/192.0.2.1:7447 is plain TCP")
+            .then_some(o)
     });
     assert!(warned.is_some(), "no warning:\n{}", exp.output());
     drop(exp);
