@@ -489,6 +489,10 @@ fn an_import_into_a_domain_with_a_live_controller_or_plant_is_refused() {
     assert_eq!(state.number_of_publishers(), 1);
     assert!(plant.try_status().is_none(), "{}", plant.output());
     drop(plant);
+    // Domain A's name starts with this domain's: iceoryx2 (0.9.3) would
+    // list A's node files as this domain's when this node goes, so it goes first.
+    drop(state);
+    drop(node);
 
     // A controller and plant (omm run) in domain A.
     let a = format!("{}a", iso.prefix);
