@@ -715,10 +715,7 @@ fn report(got: u64, d: &Dropped) {
 
 /// The robot and the sample of a Zenoh sample on `omm/<robot>/<topic>`,
 /// if its type name and size are right.
-fn decode<T: Copy>(sample: &zenoh::sample::Sample, topic: &str) -> Option<(String, T)>
-where
-    T: AbiType,
-{
+fn decode<T: Copy + AbiType>(sample: &zenoh::sample::Sample, topic: &str) -> Option<(String, T)> {
     let r = robot_of(sample.key_expr().as_str(), topic)?.to_string();
     if !type_matches(sample, T::NAME) {
         return None;
