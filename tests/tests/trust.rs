@@ -290,12 +290,16 @@ fn a_rogue_state_publisher_is_foreign_makes_the_controller_hold_and_never_alloca
         0,
         "the forged seqs were never used: {s}"
     );
-    // Gaps are the plant's own newest-wins skips: far fewer than the states.
+    // Gaps are the plant's own newest-wins skips: with no reset, received +
+    // skipped states span exactly the plant's seqs, so they cannot exceed
+    // what it published (a forged seq of 10^9, or a wrap, would).
+    let p = read_json(&out.join("plant/summary.json"));
     assert!(
-        u(&s, "seq_gaps") < u(&s, "states_received"),
-        "seq_gaps {} vs {} states",
+        u(&s, "seq_gaps") + u(&s, "states_received") <= u(&p, "states_published"),
+        "seq_gaps {} + states_received {} > states published {}",
         s["seq_gaps"],
-        s["states_received"]
+        s["states_received"],
+        p["states_published"]
     );
     assert!(
         u(&s, "faults") >= 1,
@@ -304,8 +308,10 @@ fn a_rogue_state_publisher_is_foreign_makes_the_controller_hold_and_never_alloca
     // The forged pose (x = 40 m) never became the arm's error.
     let e = s["tracking"]["max_after_settle"][0].as_f64().unwrap();
     assert!(e.abs() < 1.0, "x error {e}");
-    let p = read_json(&out.join("plant/summary.json"));
-    assert_no_loop_allocations(&p, "plant");
+    // The plant outlives the controller: iceoryx2 0.9.3 allocates once
+    // (288 B) in the survivor as it drops the connection (docs/timing.md).
+    let pa = &p["loop_allocations"];
+    assert!(u(pa, "count") <= 1, "plant: {pa}");
 }
 
 #[test]
