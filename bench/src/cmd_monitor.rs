@@ -793,5 +793,13 @@ mod tests {
         assert_eq!(v["error"][3], 0.5);
         assert_eq!(v["robot"], "r1");
         assert!(v.get("traj_refused").is_some() && v.get("mode").is_some());
+        // ControllerStatus.v3's counters.
+        s.foreign_samples = 7;
+        s.seq_resets = 2;
+        let v: serde_json::Value = serde_json::from_str(&to_json("r1", &s)).unwrap();
+        assert_eq!(
+            (v["foreign_samples"].as_u64(), v["seq_resets"].as_u64()),
+            (Some(7), Some(2))
+        );
     }
 }

@@ -214,6 +214,8 @@ fn merge(
         "overruns": at(ctl, &["overruns"]),
         "hold_cycles": at(ctl, &["hold_cycles"]),
         "seq_gaps": at(ctl, &["seq_gaps"]),
+        "seq_resets": at(ctl, &["seq_resets"]),
+        "foreign_samples": at(ctl, &["foreign_samples"]),
         "faults": at(ctl, &["faults"]),
         "loop_allocations": at(ctl, &["loop_allocations"]),
         "rss_kb": at(ctl, &["rss_kb"]),

@@ -145,6 +145,8 @@ fn json_samples_arrive_cycles_rise_and_monitors_coming_and_going_never_make_the_
         "overruns",
         "faults",
         "seq_gaps",
+        "seq_resets",
+        "foreign_samples",
         "rho_hat",
         "w_norm",
     ] {
