@@ -93,13 +93,10 @@ pub fn kind_of(path: &Path) -> Result<Option<Kind>, String> {
         return Ok(None);
     }
     let origin = path.display().to_string();
-    let text =
-        std::fs::read_to_string(path).map_err(|e| format!("{origin}: cannot read: {e}"))?;
-    let t: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| {
-            format!("{origin}: {}", omm_shared::strict::humanize(&e.to_string()))
-        })?;
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{origin}: cannot read: {e}"))?;
+    let t: toml::Table = text.parse().map_err(|e: toml::de::Error| {
+        format!("{origin}: {}", omm_shared::strict::humanize(&e.to_string()))
+    })?;
     if t.contains_key("point") {
         return Ok(Some(Kind::Trajectory));
     }
@@ -130,13 +127,8 @@ pub fn check(path: &Path, kind: Kind) -> Result<String, String> {
         Kind::Config => ControllerConfig::load(path)
             .map(|c| format!("{} mode, robot '{}'", c.mode.name(), c.robot))
             .map_err(|e| e.to_string()),
-        Kind::Sweep => omm_bench::sweep::load(path).map(|l| {
-            format!(
-                "{} row(s) × {} controller(s)",
-                l.rows.len(),
-                l.kinds.len()
-            )
-        }),
+        Kind::Sweep => omm_bench::sweep::load(path)
+            .map(|l| format!("{} row(s) × {} controller(s)", l.rows.len(), l.kinds.len())),
         Kind::Trajectory => crate::cmd_trajectory::load(path).map(|p| {
             format!(
                 "{} point(s) over {:.3} s",

@@ -36,7 +36,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     };
     let controller = match &args.controller {
         Some(c) => Some(ControllerKind::parse(c).ok_or_else(|| {
-            CliError::arg("--controller", format!("'{c}' must be one of {}", ControllerKind::names()))
+            CliError::arg(
+                "--controller",
+                format!("'{c}' must be one of {}", ControllerKind::names()),
+            )
         })?),
         None => None,
     };

@@ -385,7 +385,9 @@ fn print_summary(s: &Value, dir: &Path) {
             num(at(h, &["count"]))
         );
     }
-    if at(s, &["mode"]).as_str() != Some("realtime") && at(lat, &["wake", "count"]).as_u64() == Some(0) {
+    if at(s, &["mode"]).as_str() != Some("realtime")
+        && at(lat, &["wake", "count"]).as_u64() == Some(0)
+    {
         println!(
             "(wake is empty: it is the lateness of the controller's own 1 kHz clock, which only \
              realtime mode uses; in {} mode the controller wakes on the plant's state, and \
@@ -407,7 +409,10 @@ fn safe_state_spans(dir: &Path, period_s: f64) -> Vec<omm_bench::report::Span> {
         .iter()
         .map(|p| omm_bench::report::Span {
             // State seq k is the state at t = (k − 1)·period.
-            t: (p[0].saturating_sub(1) as f64 * period_s, p[1] as f64 * period_s),
+            t: (
+                p[0].saturating_sub(1) as f64 * period_s,
+                p[1] as f64 * period_s,
+            ),
             label: "plant in the safe state (Hold, no or stale command)".into(),
         })
         .collect()
@@ -432,7 +437,11 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     let kind = ControllerKind::parse(&args.controller).ok_or_else(|| {
         CliError::arg(
             "--controller",
-            format!("'{}' is not one of {}", args.controller, ControllerKind::names()),
+            format!(
+                "'{}' is not one of {}",
+                args.controller,
+                ControllerKind::names()
+            ),
         )
     })?;
     if !matches!(args.mode.as_str(), "realtime" | "paced" | "lockstep") {
@@ -609,18 +618,16 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
 
     let csv = dir.join("controller").join("trajectory.csv");
     let plots = match omm_shared::trajlog::read_csv(&csv) {
-        Ok(rows) => {
-            omm_bench::report::error_plots(
-                dir,
-                &[(kind.name(), &rows)],
-                scenario.settle_s,
-                &safe_state_spans(dir, scenario.period_s),
-            )
-            .unwrap_or_else(|e| {
-                eprintln!("omm run: plots not drawn: {e}");
-                Vec::new()
-            })
-        }
+        Ok(rows) => omm_bench::report::error_plots(
+            dir,
+            &[(kind.name(), &rows)],
+            scenario.settle_s,
+            &safe_state_spans(dir, scenario.period_s),
+        )
+        .unwrap_or_else(|e| {
+            eprintln!("omm run: plots not drawn: {e}");
+            Vec::new()
+        }),
         Err(e) => {
             eprintln!("omm run: plots not drawn: {e}");
             Vec::new()

@@ -151,10 +151,7 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
     println!("wrote {}", path.display());
     for (n, _) in &results {
-        println!(
-            "wrote {}",
-            out.join(n).join("trajectory.csv").display()
-        );
+        println!("wrote {}", out.join(n).join("trajectory.csv").display());
     }
     for p in plots {
         println!("wrote {p}");

@@ -451,7 +451,10 @@ pub fn error_plot(
         }
         for c in &after {
             chart
-                .draw_series(LineSeries::new(c.points.iter().copied(), c.color.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    c.points.iter().copied(),
+                    c.color.stroke_width(2),
+                ))
                 .map_err(|x| err(&x))?;
         }
     }

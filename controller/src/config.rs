@@ -473,15 +473,15 @@ impl ControllerConfig {
         let defaults =
             strict::take_defaults(&mut table).map_err(|m| err(strict::DEFAULTS_KEY, m))?;
         if strict && !defaults {
-            let reference = toml::Table::try_from(Self::default())
-                .map_err(|e| err("", e.to_string()))?;
+            let reference =
+                toml::Table::try_from(Self::default()).map_err(|e| err("", e.to_string()))?;
             if let Some(m) = strict::first_missing(&table, &reference, &[]) {
                 return Err(err(&m.path, m.to_string()));
             }
         }
         let text = strict::without_defaults_line(text);
-        let cfg: Self = toml::from_str(&text)
-            .map_err(|e| err("", strict::humanize(&e.to_string())))?;
+        let cfg: Self =
+            toml::from_str(&text).map_err(|e| err("", strict::humanize(&e.to_string())))?;
         cfg.validate().map_err(|mut e| {
             e.origin = origin.to_string();
             e
@@ -699,18 +699,18 @@ mod tests {
         assert!(e.to_string().contains("limits"), "{e}");
         let e = ControllerConfig::from_toml_str("defaults = 1\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("defaults"), "{e}");
-        let e = partial("period_ns = \"fast\"\n", "c.toml").unwrap_err().to_string();
+        let e = partial("period_ns = \"fast\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
         assert!(!e.contains("u64") && e.contains("whole number"), "{e}");
     }
 
     #[test]
     fn the_record_ring_lengths_are_checked_with_their_range() {
-        let e =
-            partial("[record]\nring_cycles = 100\n", "c.toml").unwrap_err();
+        let e = partial("[record]\nring_cycles = 100\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "record.ring_cycles");
         assert!(e.to_string().contains("2048..=4194304"), "{e}");
-        let e = partial("[record]\nring_trajectories = 1\n", "c.toml")
-            .unwrap_err();
+        let e = partial("[record]\nring_trajectories = 1\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "record.ring_trajectories");
         let c = partial("[record]\nenabled = false\n", "c.toml").unwrap();
         assert!(!c.record.enabled);
@@ -736,8 +736,7 @@ mod tests {
         assert!(s.contains("100000..=100000000"), "{s}");
         let e = partial("bogus_field = 1\n", "c.toml").unwrap_err();
         assert!(e.to_string().contains("bogus_field"), "{e}");
-        let e =
-            partial("[limits]\nposition_m = -1.0\n", "c.toml").unwrap_err();
+        let e = partial("[limits]\nposition_m = -1.0\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "limits.position_m");
         let e = partial("robot = \"a/b\"\n", "c.toml").unwrap_err();
         assert_eq!(e.field, "robot");

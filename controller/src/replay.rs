@@ -125,13 +125,15 @@ pub fn recorded_setup(
     let cfg_text = m
         .get("config_toml")
         .ok_or_else(|| format!("{p}: metadata omm.run has no config_toml"))?;
-    let cfg = ControllerConfig::from_recorded_toml(cfg_text, &format!("{p} (metadata config_toml)"))
-        .map_err(|e| e.to_string())?;
+    let cfg =
+        ControllerConfig::from_recorded_toml(cfg_text, &format!("{p} (metadata config_toml)"))
+            .map_err(|e| e.to_string())?;
     let scen_text = m
         .get("scenario_toml")
         .ok_or_else(|| format!("{p}: metadata omm.run has no scenario_toml"))?;
-    let scenario = Scenario::from_recorded_toml(scen_text, &format!("{p} (metadata scenario_toml)"))
-        .map_err(|e| e.to_string())?;
+    let scenario =
+        Scenario::from_recorded_toml(scen_text, &format!("{p} (metadata scenario_toml)"))
+            .map_err(|e| e.to_string())?;
     Ok((cfg, scenario))
 }
 

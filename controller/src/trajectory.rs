@@ -302,13 +302,14 @@ impl std::fmt::Display for Refusal {
                 "point {} (t = {:.3} s), axis {name}: {} = {} is not finite",
                 self.point, self.t_s, self.what, self.value
             ),
-            (TRAJ_REFUSED_QUEUE_FULL, _) => write!(
-                f,
-                "{} messages already wait for their start",
-                self.limit
-            ),
+            (TRAJ_REFUSED_QUEUE_FULL, _) => {
+                write!(f, "{} messages already wait for their start", self.limit)
+            }
             (_, Some(name)) => {
-                let (u, per) = (unit(self.axis), if self.what.contains("rate") { "/s" } else { "" });
+                let (u, per) = (
+                    unit(self.axis),
+                    if self.what.contains("rate") { "/s" } else { "" },
+                );
                 write!(
                     f,
                     "point {} (t = {:.3} s), axis {name}: {} {:.6} {u}{per} {} {:.6} {u}{per} ({})",

@@ -305,7 +305,10 @@ fn controller_watch(robot: &str) -> ControllerWatch {
                         last = Some((std::time::Instant::now(), c.seq));
                         if !present {
                             present = true;
-                            eprintln!("omm-plant: controller present: commands arriving (seq {})", c.seq);
+                            eprintln!(
+                                "omm-plant: controller present: commands arriving (seq {})",
+                                c.seq
+                            );
                         }
                     }
                 }

@@ -979,7 +979,8 @@ impl Scenario {
             // A field without a default, left out of a `defaults = true`
             // file: named by its path, not by the file's first line.
             let reference = toml::Table::try_from(Self::paper()).ok();
-            match crate::strict::missing_without_default(&e.to_string(), &table, reference.as_ref()) {
+            match crate::strict::missing_without_default(&e.to_string(), &table, reference.as_ref())
+            {
                 Some(m) => ScenarioError::new(origin, &m.path, m.to_string()),
                 None => parse_err(&e),
             }
@@ -1518,7 +1519,9 @@ mod file_tests {
         let mut t = paper_table();
         t.remove("name");
         let text = format!("# a comment on line 1\n{}", toml::to_string(&t).unwrap());
-        let e = Scenario::from_toml_str(&text, "s.toml").unwrap_err().to_string();
+        let e = Scenario::from_toml_str(&text, "s.toml")
+            .unwrap_err()
+            .to_string();
         assert!(
             e.starts_with("s.toml: name is missing: expected a string, e.g. `name = \"paper\"`"),
             "{e}"
@@ -1533,9 +1536,19 @@ mod file_tests {
         ] {
             let bad = full.replacen(from, to, 1);
             assert_ne!(bad, full, "{from}");
-            let e = Scenario::from_toml_str(&bad, "s.toml").unwrap_err().to_string();
+            let e = Scenario::from_toml_str(&bad, "s.toml")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(field) && e.contains("s.toml"), "{e}");
-            for rust in ["GainSpec", "ParamsSpec", "untagged", "enum", "f64", "usize", "struct"] {
+            for rust in [
+                "GainSpec",
+                "ParamsSpec",
+                "untagged",
+                "enum",
+                "f64",
+                "usize",
+                "struct",
+            ] {
                 assert!(!e.contains(rust), "names a Rust type ({rust}): {e}");
             }
         }

@@ -261,7 +261,10 @@ mod tests {
         assert!(m.expected.starts_with("a table [c.rbf] with nodes"), "{m}");
         assert_eq!(m.others, vec!["period_s".to_string()]);
         let only = first_missing(&u, &r, &["c.rbf"]).unwrap();
-        assert!(only.expected.contains("a number, e.g. `period_s = 0.001`"), "{only}");
+        assert!(
+            only.expected.contains("a number, e.g. `period_s = 0.001`"),
+            "{only}"
+        );
         assert!(m.to_string().contains("defaults = true"), "{m}");
         assert!(first_missing(&u, &r, &["period_s", "c.rbf"]).is_none());
         let u = table("period_s = 1.0\n[c]\nkp = 1.0\n[c.rbf]\nnodes = 3\n");

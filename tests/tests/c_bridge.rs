@@ -304,7 +304,10 @@ fn c_and_cpp_bridges_drive_a_paced_controller() {
         } else {
             let b = start_bridge();
             mon.until_state("from the bridge", |_| Some(()));
-            (b, controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]))
+            (
+                b,
+                controller(&iso, "paced", &out_c, &dir.join("c.log"), &[]),
+            )
         };
         let mut runs = 0;
         mon.until_command("(1000 Run commands)", |c| {

@@ -82,10 +82,17 @@ fn runs_get_fresh_folders_and_nothing_overwrites_a_run() {
 
     // A hand-started plant aimed at the first run's folder is refused.
     let mut p = iso.command("omm-plant");
-    p.args(["--robot", &iso.robot, "--mode", "lockstep", "--duration", "0.1"])
-        .arg("--out")
-        .arg(&first)
-        .args(["--priority", "0"]);
+    p.args([
+        "--robot",
+        &iso.robot,
+        "--mode",
+        "lockstep",
+        "--duration",
+        "0.1",
+    ])
+    .arg("--out")
+    .arg(&first)
+    .args(["--priority", "0"]);
     let o = p.output().unwrap();
     assert_eq!(o.status.code(), Some(2), "{}", text(&o));
     assert!(
@@ -93,7 +100,11 @@ fn runs_get_fresh_folders_and_nothing_overwrites_a_run() {
         "{}",
         text(&o)
     );
-    assert_eq!(snapshot(&first), before, "omm-plant touched the run's files");
+    assert_eq!(
+        snapshot(&first),
+        before,
+        "omm-plant touched the run's files"
+    );
 
     // A given non-empty --out: refused, then written with --force.
     let given = first.to_str().unwrap();
@@ -112,7 +123,15 @@ fn a_refused_second_run_leaves_the_first_runs_log_intact() {
     let cwd = temp_dir(&format!("refused-{}", iso.robot));
     let mut first = iso.command("omm");
     first
-        .args(["run", "--mode", "realtime", "--duration", "30", "--robot", &iso.robot])
+        .args([
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "30",
+            "--robot",
+            &iso.robot,
+        ])
         .current_dir(&cwd);
     let mut first = Spawned::start("omm run", first, cwd.join("first.log"));
     let dir = poll_until(SOON, || {
@@ -124,10 +143,22 @@ fn a_refused_second_run_leaves_the_first_runs_log_intact() {
     let plant_log = std::fs::read(dir.join("plant.log")).unwrap();
     let o = omm(
         &iso,
-        &["run", "--mode", "realtime", "--duration", "2", "--robot", &iso.robot],
+        &[
+            "run",
+            "--mode",
+            "realtime",
+            "--duration",
+            "2",
+            "--robot",
+            &iso.robot,
+        ],
         &cwd,
     );
-    assert!(!o.status.success(), "the second run must be refused: {}", text(&o));
+    assert!(
+        !o.status.success(),
+        "the second run must be refused: {}",
+        text(&o)
+    );
     assert!(text(&o).contains("another plant"), "{}", text(&o));
     let now = std::fs::read(dir.join("plant.log")).unwrap();
     assert!(
@@ -162,28 +193,47 @@ fn pids_with(needle: &str) -> Vec<u32> {
     v
 }
 
-/// `kill -9` of `omm run`: its plant and controller die with it (within
-/// 2 s: PR_SET_PDEATHSIG, a clean SIGTERM stop).
+/// `kill -9` of `omm run`: its plant and controller die with it
+/// (PR_SET_PDEATHSIG: a clean SIGTERM stop).
 #[test]
 fn kill_9_of_omm_run_leaves_no_omm_process() {
     let iso = Isolation::new("orphans");
     let cwd = temp_dir(&format!("orphans-{}", iso.robot));
     let mut c = iso.command("omm");
-    c.args(["run", "--mode", "realtime", "--duration", "60", "--robot", &iso.robot])
-        .current_dir(&cwd);
+    c.args([
+        "run",
+        "--mode",
+        "realtime",
+        "--duration",
+        "60",
+        "--robot",
+        &iso.robot,
+    ])
+    .current_dir(&cwd);
     let mut run = Spawned::start("omm run", c, cwd.join("run.log"));
-    poll_until(SOON, || (pids_with(&iso.robot).len() >= 3).then_some(()))
-        .unwrap_or_else(|| panic!("omm run, omm-plant, omm-controller never all ran: {:?}", pids_with(&iso.robot)));
-    run.kill9();
-    let gone = poll_until(Duration::from_secs(2), || {
-        pids_with(&iso.robot).is_empty().then_some(())
+    poll_until(SOON, || (pids_with(&iso.robot).len() >= 3).then_some(())).unwrap_or_else(|| {
+        panic!(
+            "omm run, omm-plant, omm-controller never all ran: {:?}",
+            pids_with(&iso.robot)
+        )
     });
+    run.kill9();
+    // Behaviour, not timing: they must end by themselves (without the
+    // parent-death signal they ran on for their 60 s); the time it took is
+    // printed (within 2 s on an idle machine: a clean SIGTERM stop).
+    let t0 = std::time::Instant::now();
+    let gone = poll_until(SOON, || pids_with(&iso.robot).is_empty().then_some(()));
+    eprintln!("children of omm run gone {:?} after its kill -9", t0.elapsed());
     let left = pids_with(&iso.robot);
     for p in &left {
         // Leave nothing behind even when the test fails.
+        // SAFETY: kill(2) on processes of this test's own robot.
         unsafe { libc::kill(*p as i32, libc::SIGKILL) };
     }
-    assert!(gone.is_some(), "still running 2 s after kill -9 of omm run: {left:?}");
+    assert!(
+        gone.is_some(),
+        "still running {SOON:?} after kill -9 of omm run: {left:?}"
+    );
 }
 
 /// Every binary's `--help` lists every accepted value of its enum flags:
@@ -193,7 +243,11 @@ fn help_texts_list_every_value_of_every_enum_flag() {
     let kinds: Vec<&str> = ControllerKind::ALL.iter().map(|k| k.name()).collect();
     let modes = ["realtime", "paced", "lockstep"];
     let help = |bin: &str, args: &[&str]| {
-        let o = Command::new(bin_path(bin)).args(args).arg("--help").output().unwrap();
+        let o = Command::new(bin_path(bin))
+            .args(args)
+            .arg("--help")
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{bin} {args:?} --help: {}", text(&o));
         String::from_utf8_lossy(&o.stdout).into_owned()
     };
@@ -217,14 +271,22 @@ fn help_texts_list_every_value_of_every_enum_flag() {
         ("omm", &["replay"], "--controller", &kinds),
         ("omm-controller", &[], "--controller", &kinds),
         ("omm-controller", &[], "--mode", &modes),
-        ("omm-controller", &[], "--reference", &["scenario", "trajectory"]),
+        (
+            "omm-controller",
+            &[],
+            "--reference",
+            &["scenario", "trajectory"],
+        ),
         ("omm-plant", &[], "--mode", &modes),
     ];
     for (bin, sub, flag, values) in cases {
         let h = help(bin, sub);
         let p = para(&h, flag);
         for v in values {
-            assert!(p.contains(v), "{bin} {sub:?} --help: {flag} does not list {v}:\n{p}");
+            assert!(
+                p.contains(v),
+                "{bin} {sub:?} --help: {flag} does not list {v}:\n{p}"
+            );
         }
     }
     let sim = para(&help("omm", &["sim"]), "--controller");
@@ -239,7 +301,10 @@ fn help_texts_list_every_value_of_every_enum_flag() {
         assert_eq!(o.status.code(), Some(2), "{bin} {args:?}: {}", text(&o));
     }
     // `omm tunnel --help` answers, built or not.
-    let o = Command::new(bin_path("omm")).args(["tunnel", "--help"]).output().unwrap();
+    let o = Command::new(bin_path("omm"))
+        .args(["tunnel", "--help"])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert!(text(&o).contains("tunnel"), "{}", text(&o));
 }
@@ -274,7 +339,10 @@ fn omm_check_accepts_every_shipped_file_and_refuses_a_broken_copy() {
     let o = Command::new(bin_path("omm")).args(&args).output().unwrap();
     assert!(o.status.success(), "{}", text(&o));
     assert_eq!(
-        String::from_utf8_lossy(&o.stdout).lines().filter(|l| l.starts_with("ok ")).count(),
+        String::from_utf8_lossy(&o.stdout)
+            .lines()
+            .filter(|l| l.starts_with("ok "))
+            .count(),
         files.len(),
         "{}",
         text(&o)
@@ -282,7 +350,10 @@ fn omm_check_accepts_every_shipped_file_and_refuses_a_broken_copy() {
     for f in &files {
         let src = std::fs::read_to_string(f).unwrap();
         let broken = break_file(&src, f);
-        let copy = dir.join(format!("broken-{}", f.file_name().unwrap().to_string_lossy()));
+        let copy = dir.join(format!(
+            "broken-{}",
+            f.file_name().unwrap().to_string_lossy()
+        ));
         std::fs::write(&copy, &broken).unwrap();
         // Sweeps name their scenario relative to the repository root.
         let o = Command::new(bin_path("omm"))
