@@ -29,7 +29,7 @@
 //! (`tests/tests/c_api_no_alloc.rs`).
 
 use std::cell::RefCell;
-use std::ffi::{c_char, c_int, CStr, CString};
+use std::ffi::{c_char, c_int, CStr};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
 pub mod port;
