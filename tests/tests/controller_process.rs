@@ -327,7 +327,8 @@ fn an_invalid_config_exits_non_zero_naming_the_field() {
     ];
     for (i, (text, field)) in cases.iter().enumerate() {
         let file = out.join(format!("bad{i}.toml"));
-        std::fs::write(&file, text).unwrap();
+        // A short file: it takes the defaults of what it leaves out.
+        std::fs::write(&file, format!("defaults = true\n{text}")).unwrap();
         let mut c = controller(
             &iso,
             "realtime",

@@ -223,7 +223,10 @@ fn kill_9_of_omm_run_leaves_no_omm_process() {
     // printed (within 2 s on an idle machine: a clean SIGTERM stop).
     let t0 = std::time::Instant::now();
     let gone = poll_until(SOON, || pids_with(&iso.robot).is_empty().then_some(()));
-    eprintln!("children of omm run gone {:?} after its kill -9", t0.elapsed());
+    eprintln!(
+        "children of omm run gone {:?} after its kill -9",
+        t0.elapsed()
+    );
     let left = pids_with(&iso.robot);
     for p in &left {
         // Leave nothing behind even when the test fails.

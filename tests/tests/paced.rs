@@ -76,7 +76,7 @@ fn paced_links_each_state_to_the_answer_of_the_previous_one_and_tracks_like_lock
     let cfg = out.join("controller.toml");
     std::fs::write(
         &cfg,
-        "state_timeout_periods = 50\ncommand_validity_periods = 50\n",
+        "defaults = true\nstate_timeout_periods = 50\ncommand_validity_periods = 50\n",
     )
     .unwrap();
     let cfg = cfg.display().to_string();

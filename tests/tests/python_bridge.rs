@@ -423,7 +423,7 @@ fn python_bridge_paced_paces_the_controller() {
     let cfg = dir.join("controller.toml");
     std::fs::write(
         &cfg,
-        "state_timeout_periods = 50\ncommand_validity_periods = 50\n",
+        "defaults = true\nstate_timeout_periods = 50\ncommand_validity_periods = 50\n",
     )
     .unwrap();
     let cfg = cfg.display().to_string();

@@ -24,7 +24,8 @@ const MS: u64 = 1_000_000;
 /// so at the default 10 Hz a status is up to a second or more of simulated
 /// time old, and a message timed from it can miss the instant it is meant
 /// for (the splice test once sent its second message after the splice time).
-const CONFIG: &str = "reference = \"trajectory\"\nstatus_rate_hz = 1000.0\n[log]\nevery = 1\n";
+const CONFIG: &str =
+    "defaults = true\nreference = \"trajectory\"\nstatus_rate_hz = 1000.0\n[log]\nevery = 1\n";
 
 fn start_pair(iso: &Isolation, out: &Path, kind: &str, duration: f64) -> (Spawned, Spawned) {
     std::fs::write(out.join("controller.toml"), CONFIG).unwrap();
@@ -402,7 +403,7 @@ fn refusals_are_counted_leave_the_robot_where_it_was_and_a_second_sender_is_refu
 fn a_controller_following_its_scenario_refuses_and_the_sender_says_why() {
     let iso = Isolation::new("scen");
     let out = temp_dir("traj-scen");
-    std::fs::write(out.join("controller.toml"), "").unwrap();
+    std::fs::write(out.join("controller.toml"), "defaults = true\n").unwrap();
     let plant = iso.plant("lockstep", &out, &["--priority", "0"], "plant.log");
     let mut c = iso.command("omm-controller");
     c.args([
