@@ -193,8 +193,8 @@ fn pids_with(needle: &str) -> Vec<u32> {
     v
 }
 
-/// `kill -9` of `omm run`: its plant and controller die with it (within
-/// 2 s: PR_SET_PDEATHSIG, a clean SIGTERM stop).
+/// `kill -9` of `omm run`: its plant and controller die with it
+/// (PR_SET_PDEATHSIG: a clean SIGTERM stop).
 #[test]
 fn kill_9_of_omm_run_leaves_no_omm_process() {
     let iso = Isolation::new("orphans");
@@ -218,17 +218,24 @@ fn kill_9_of_omm_run_leaves_no_omm_process() {
         )
     });
     run.kill9();
-    let gone = poll_until(Duration::from_secs(2), || {
-        pids_with(&iso.robot).is_empty().then_some(())
-    });
+    // Behaviour, not timing: they must end by themselves (without the
+    // parent-death signal they ran on for their 60 s); the time it took is
+    // printed (within 2 s on an idle machine: a clean SIGTERM stop).
+    let t0 = std::time::Instant::now();
+    let gone = poll_until(SOON, || pids_with(&iso.robot).is_empty().then_some(()));
+    eprintln!(
+        "children of omm run gone {:?} after its kill -9",
+        t0.elapsed()
+    );
     let left = pids_with(&iso.robot);
     for p in &left {
         // Leave nothing behind even when the test fails.
+        // SAFETY: kill(2) on processes of this test's own robot.
         unsafe { libc::kill(*p as i32, libc::SIGKILL) };
     }
     assert!(
         gone.is_some(),
-        "still running 2 s after kill -9 of omm run: {left:?}"
+        "still running {SOON:?} after kill -9 of omm run: {left:?}"
     );
 }
 
