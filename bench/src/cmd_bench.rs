@@ -1237,7 +1237,10 @@ pub fn run(args: Args) -> Result<ExitCode, CliError> {
     );
     write_outputs(&plan, &session.agg, &report, repo_results.as_deref())?;
     append_record_section(&plan.dir.join("RESULTS.md"), &record_cost)?;
-    let law = session.agg.get("step_ahc").map(|h| hist::percentiles(h).p50);
+    let law = session
+        .agg
+        .get("step_ahc")
+        .map(|h| hist::percentiles(h).p50);
     let cycle = benchkit::cycle::section(&plan.dir.join("windows"), law);
     append_text(&plan.dir.join("RESULTS.md"), &cycle)?;
     if let Some(repo) = repo_results.as_deref() {

@@ -344,7 +344,7 @@ struct Services {
 /// Cleans dead nodes, creates the node and opens the loop's three services
 /// (state subscriber first, then the single command publisher and the
 /// trajectory subscriber; status belongs to the telemetry thread).
-fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail> {
+fn open_services(robot: &str, status: Arc<StatusSlot>, mode: Mode) -> Result<Services, Fail> {
     let ipc_err = |e: IpcError| Fail::Ipc(e.to_string());
     let icfg = ipc::config().map_err(ipc_err)?;
     let (dead, cleaned) = ipc::cleanup_dead_nodes(&icfg);
@@ -358,7 +358,15 @@ fn open_services(robot: &str, status: Arc<StatusSlot>) -> Result<Services, Fail>
     // publisher to appear, then publishes its first state, must find this
     // subscriber connected (history reaches a late subscriber only on the
     // publisher's next send).
-    let state_rx = state_ch.receiver().map_err(ipc_err)?;
+    // Realtime takes the newest state on its own clock and never waits on
+    // the state events: without a listener the plant's notify signals no
+    // one, and the loop drains no event queue (two system calls a cycle).
+    let state_rx = if mode == Mode::Realtime {
+        state_ch.polling_receiver()
+    } else {
+        state_ch.receiver()
+    }
+    .map_err(ipc_err)?;
     let cmd_ch =
         Channel::<Command>::open(&node, &command_service(robot), qos::COMMAND_MAX_PUBLISHERS)
             .map_err(ipc_err)?;
@@ -414,14 +422,23 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,
-        // A snapshot every cycle; the telemetry thread publishes at status_rate_hz.
-        status_every: 1,
+        // The telemetry thread publishes the newest snapshot at
+        // status_rate_hz: a snapshot ten times per publication keeps it at
+        // most a tenth of its period old, without copying it every cycle.
+        status_every: status_every(cfg.status_rate_hz, cfg.period_ns),
         max_periods,
         alloc_warmup_cycles: cfg.alloc_warmup_cycles,
         log_every: cfg.log.every,
         log_rows,
         settle_s,
     }
+}
+
+/// Cycles between two status snapshots: ten per telemetry publication
+/// (at 10 Hz and 1 kHz: every 10th cycle), at least every cycle.
+fn status_every(rate_hz: f64, period_ns: u64) -> u32 {
+    let publication_ns = 1e9 / rate_hz.max(1e-3);
+    ((publication_ns / 10.0 / period_ns.max(1) as f64).floor() as u32).clamp(1, 10_000)
 }
 
 /// Switches the calling (loop) thread to real time — after every
@@ -466,7 +483,7 @@ fn loop_thread(
     status: Arc<StatusSlot>,
     helpers: rt::Step,
 ) -> Result<(), Fail> {
-    let mut services = open_services(&cfg.robot, status)?;
+    let mut services = open_services(&cfg.robot, status, cfg.mode)?;
     let ports = services.ports.take().expect("opened with ports");
     let loop_cfg = loop_config(&cfg, scenario.settle_s);
     let safety = SafetyConfig {

@@ -854,8 +854,14 @@ impl<P: Ports, C: Clock> Controller<P, C> {
         self.last_reason = reason;
         let now = self.clock.now_ns();
         let begin = if self.stages.is_open() {
-            self.stages
-                .lap(if law_ran { stage::LAW } else { stage::TRAJECTORY }, now);
+            self.stages.lap(
+                if law_ran {
+                    stage::LAW
+                } else {
+                    stage::TRAJECTORY
+                },
+                now,
+            );
             self.cycle_begin_ns
         } else {
             t_read_ns

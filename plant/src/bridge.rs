@@ -133,9 +133,9 @@ use omm_shared::ipc::{self, monotonic_ns, Channel, Ipc, IpcError, Receiver, Send
 use omm_shared::latency::LatencyHistogram;
 use omm_shared::record::ring::RingWriter;
 use omm_shared::record::{PlantCycle, PLANT_COMMAND_APPLIED, PLANT_SAFE_STATE};
-use omm_shared::stages::StageTimer;
 use omm_shared::rt;
 use omm_shared::scenario::{InitialState, PlantSpec, ScenarioError};
+use omm_shared::stages::StageTimer;
 use std::fmt;
 use std::path::Path;
 use std::time::Duration;
@@ -717,7 +717,13 @@ impl<B: Backend> Bridge<B> {
         if others() > 1 {
             return Err(BridgeError::PlantRunning(cfg.robot.clone()));
         }
-        let cmd_rx = cmd_ch.receiver()?;
+        // Realtime reads the newest command each tick and never waits on
+        // its events: no listener, so the controller's notify signals no one.
+        let cmd_rx = if cfg.mode == Mode::Realtime {
+            cmd_ch.polling_receiver()?
+        } else {
+            cmd_ch.receiver()?
+        };
         let alloc = LoopCounter::new(cfg.alloc_warmup_cycles);
         Ok(Self {
             cfg,

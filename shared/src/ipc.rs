@@ -362,8 +362,25 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Channel<T> {
         let fd = unsafe { listener.file_descriptor().native_handle() };
         Ok(Receiver {
             subscriber,
-            listener,
+            listener: Some(listener),
             fd,
+        })
+    }
+
+    /// A subscriber without a listener, for a loop that polls on its own
+    /// clock (realtime mode) and never waits on the events: the publisher's
+    /// notify then has no one to signal (no system call on either side,
+    /// and no event queue to drain). [`Receiver::wait`] only sleeps.
+    pub fn polling_receiver(&self) -> Result<Receiver<T>, IpcError> {
+        let subscriber = self
+            .ps
+            .subscriber_builder()
+            .create()
+            .map_err(|e| other(format!("{}: creating subscriber", self.name), e))?;
+        Ok(Receiver {
+            subscriber,
+            listener: None,
+            fd: -1,
         })
     }
 }
@@ -407,7 +424,8 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Sender<T> {
 /// Subscribing end.
 pub struct Receiver<T: fmt::Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<Ipc, T, ()>,
-    listener: Listener<Ipc>,
+    /// None: a polling receiver ([`Channel::polling_receiver`]).
+    listener: Option<Listener<Ipc>>,
     fd: i32,
 }
 
@@ -448,6 +466,10 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     ///
     /// Real-time safe: no allocation.
     pub fn wait(&self, timeout: Duration) -> bool {
+        if self.listener.is_none() {
+            std::thread::sleep(timeout);
+            return false;
+        }
         let mut pfd = libc::pollfd {
             fd: self.fd,
             events: libc::POLLIN,
@@ -466,8 +488,11 @@ impl<T: fmt::Debug + ZeroCopySend + Copy + 'static> Receiver<T> {
     ///
     /// Real-time safe: no allocation.
     pub fn drain_events(&self) -> bool {
+        let Some(l) = &self.listener else {
+            return false;
+        };
         let mut got = false;
-        while let Ok(Some(_)) = self.listener.try_wait_one() {
+        while let Ok(Some(_)) = l.try_wait_one() {
             got = true;
         }
         got

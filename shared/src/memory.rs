@@ -96,7 +96,12 @@ fn parse_smaps(text: &str) -> Vec<Map> {
             }
         }
         let Some(m) = maps.last_mut() else { continue };
-        let val = || it.clone().next().and_then(|v| v.parse::<u64>().ok()).unwrap_or(0);
+        let val = || {
+            it.clone()
+                .next()
+                .and_then(|v| v.parse::<u64>().ok())
+                .unwrap_or(0)
+        };
         match first {
             "Rss:" => m.rss = val(),
             "Locked:" => m.locked = val(),
@@ -148,8 +153,7 @@ fn classify(maps: &[Map]) -> Vec<&'static str> {
                     // Arena: a read-write part followed by its reserve, both
                     // inside one 64 MiB-aligned block.
                     (_, Some(n))
-                        if n.perms.starts_with("---")
-                            && (m.start >> 26) == ((n.end - 1) >> 26) =>
+                        if n.perms.starts_with("---") && (m.start >> 26) == ((n.end - 1) >> 26) =>
                     {
                         "heap"
                     }

@@ -67,7 +67,11 @@ fn check_stages(summary: &Value, names: &[&str], min_cycles: u64, floor: f64) ->
     assert!(cycles >= min_cycles, "only {cycles} cycles timed: {st}");
     let mut sum = 0.0;
     for r in rows {
-        assert_eq!(r["count"].as_u64(), Some(cycles), "one value per cycle: {r}");
+        assert_eq!(
+            r["count"].as_u64(),
+            Some(cycles),
+            "one value per cycle: {r}"
+        );
         sum += f(r, "mean_ns");
     }
     let w = f(work, "mean_ns");
@@ -116,7 +120,10 @@ fn check_memory(ctl: &Value) {
     for k in ["recorder_ring", "iceoryx2", "stacks", "heap", "program"] {
         assert!(owners.contains_key(k), "{k} missing: {m}");
     }
-    assert!(owners["recorder_ring"]["rss_kb"].as_u64().unwrap() > 0, "{m}");
+    assert!(
+        owners["recorder_ring"]["rss_kb"].as_u64().unwrap() > 0,
+        "{m}"
+    );
     assert!(owners["iceoryx2"]["rss_kb"].as_u64().unwrap() > 0, "{m}");
     let rss = m["rss_kb"].as_u64().unwrap() as f64;
     let vm_rss = m["vm_rss_kb"].as_u64().unwrap() as f64;
@@ -153,7 +160,11 @@ fn paced_stages_add_up_to_the_cycle_work_on_both_sides() {
     let st = check_stages(&ctl, &CONTROLLER, 1_000, floor);
     check_compute(&ctl, &st, floor);
     assert!(mean_of(&st, "law") > 0.0, "{st}");
-    assert_eq!(mean_of(&st, "events"), 0.0, "paced drains events in receive");
+    assert_eq!(
+        mean_of(&st, "events"),
+        0.0,
+        "paced drains events in receive"
+    );
     let pst = check_stages(&plant, &PLANT, 1_000, floor);
     assert!(mean_of(&pst, "step") > 0.0 && mean_of(&pst, "publish") > 0.0);
     check_memory(&ctl);

@@ -82,10 +82,7 @@ impl StageAgg {
             let p = dir.join(format!("stage_{n}.hgrm"));
             if let Ok(t) = std::fs::read_to_string(&p) {
                 if let Ok(h) = hist::parse_hgrm(&t) {
-                    hist::add(
-                        self.hists.entry(n.to_string()).or_insert_with(new_hist),
-                        &h,
-                    );
+                    hist::add(self.hists.entry(n.to_string()).or_insert_with(new_hist), &h);
                 }
             }
         }
@@ -115,7 +112,11 @@ impl StageAgg {
         for n in names {
             let m = self.mean(n).unwrap_or(0.0);
             sum += m;
-            let p = self.hists.get(*n).map(hist::percentiles).unwrap_or_default();
+            let p = self
+                .hists
+                .get(*n)
+                .map(hist::percentiles)
+                .unwrap_or_default();
             let share = if work > 0.0 { 100.0 * m / work } else { 0.0 };
             let _ = writeln!(
                 out,
@@ -192,7 +193,10 @@ pub fn memory_of(cdir: &Path) -> Option<(u64, u64, String)> {
         .and_then(|m| m.get("owners"))
         .and_then(|o| o.as_object())
     {
-        let _ = writeln!(t, "| owner | resident [MiB] | locked [MiB] | mapped [MiB] |");
+        let _ = writeln!(
+            t,
+            "| owner | resident [MiB] | locked [MiB] | mapped [MiB] |"
+        );
         let _ = writeln!(t, "|---|---:|---:|---:|");
         let mib = |o: &serde_json::Value, k: &str| {
             o.get(k).and_then(|x| x.as_u64()).unwrap_or(0) as f64 / 1024.0
@@ -235,11 +239,7 @@ pub fn section(windows: &Path, law_p50_ns: Option<u64>) -> String {
     ] {
         let c = collect(windows, slug, "controller", &CONTROLLER_STAGES);
         if c.windows > 0 {
-            let _ = writeln!(
-                out,
-                "### omm-controller, {what}: {} window(s)\n",
-                c.windows
-            );
+            let _ = writeln!(out, "### omm-controller, {what}: {} window(s)\n", c.windows);
             out.push_str(&c.table(&CONTROLLER_STAGES, law));
             out.push('\n');
         }
@@ -523,7 +523,12 @@ impl Plan {
 fn wait_ok(p: &mut Proc, timeout: Duration) -> Result<(), String> {
     match p.wait_for(timeout) {
         Some(s) if s.success() => Ok(()),
-        Some(s) => Err(format!("{} failed ({}): {}", p.name, procs::describe(s), p.tail())),
+        Some(s) => Err(format!(
+            "{} failed ({}): {}",
+            p.name,
+            procs::describe(s),
+            p.tail()
+        )),
         None => {
             p.stop();
             Err(format!("{} did not finish in time", p.name))
@@ -536,7 +541,12 @@ fn stop_ok(p: &mut Proc) -> Result<(), String> {
     if s.success() {
         Ok(())
     } else {
-        Err(format!("{} failed ({}): {}", p.name, procs::describe(s), p.tail()))
+        Err(format!(
+            "{} failed ({}): {}",
+            p.name,
+            procs::describe(s),
+            p.tail()
+        ))
     }
 }
 
@@ -605,9 +615,12 @@ pub fn run(plan: &Plan) -> Result<String, String> {
             // Rotate the order within the group every rotation.
             let n = order.len();
             order.rotate_left(r % n.max(1));
-            let load = order
-                .iter()
-                .any(|j| matches!(j, Job::Omm(_, Kind::Realtime { load: true }) | Job::Cyclictest { load: true }));
+            let load = order.iter().any(|j| {
+                matches!(
+                    j,
+                    Job::Omm(_, Kind::Realtime { load: true }) | Job::Cyclictest { load: true }
+                )
+            });
             let mut stress = if load {
                 Some(plan.start_stress(wdir.join(format!("stress-ng-{r}.log")))?)
             } else {
@@ -732,7 +745,11 @@ fn run_job(
                 "--plant-priority".into(),
                 plan.plant_priority().to_string(),
             ];
-            let ping = if paced { Some(plan.cpu) } else { plan.other_cpu };
+            let ping = if paced {
+                Some(plan.cpu)
+            } else {
+                plan.other_cpu
+            };
             if let Some(c) = ping {
                 a.extend(["--plant-cpu".into(), c.to_string()]);
             }
@@ -744,10 +761,7 @@ fn run_job(
             let h = read_hgrm(&dir.join("pingpong").join("round_trip.hgrm"))
                 .ok_or("no ping-pong histogram")?;
             let k = if paced { "pingpong_1khz" } else { "pingpong" };
-            let line = format!(
-                "{k}: round trip p50 {} µs",
-                us(hist::percentiles(&h).p50)
-            );
+            let line = format!("{k}: round trip p50 {} µs", us(hist::percentiles(&h).p50));
             res.add(k.into(), &h);
             Ok(line)
         }
@@ -781,7 +795,11 @@ fn run_job(
             let mut p = Proc::spawn("cyclictest", exe, &a, dir.join("cyclictest.txt"), false)?;
             wait_ok(&mut p, Duration::from_secs_f64(plan.window + 30.0))?;
             let c = hist::parse_cyclictest(&p.log_text())?;
-            let k = if load { "cyclictest_load" } else { "cyclictest" };
+            let k = if load {
+                "cyclictest_load"
+            } else {
+                "cyclictest"
+            };
             let pc = hist::percentiles(&c.hist);
             let line = format!("{k}: wake p99 {} p99.9 {} µs", us(pc.p99), us(pc.p999));
             res.add(k.into(), &c.hist);
@@ -843,7 +861,12 @@ fn markdown(plan: &Plan, res: &Results) -> String {
     hdr.push_str(" goal |");
     sep.push_str("---|");
     let _ = writeln!(o, "{hdr}\n{sep}");
-    let row = |o: &mut String, label: &str, metric: &str, q: fn(&omm_shared::latency::Percentiles) -> u64, base: Option<u64>, goal: &str| {
+    let row = |o: &mut String,
+               label: &str,
+               metric: &str,
+               q: fn(&omm_shared::latency::Percentiles) -> u64,
+               base: Option<u64>,
+               goal: &str| {
         let mut line = format!("| {label} |");
         let vals: Vec<Option<u64>> = names
             .iter()
@@ -869,12 +892,54 @@ fn markdown(plan: &Plan, res: &Results) -> String {
     let p50 = |p: &omm_shared::latency::Percentiles| p.p50;
     let p99 = |p: &omm_shared::latency::Percentiles| p.p99;
     let p999 = |p: &omm_shared::latency::Percentiles| p.p999;
-    row(&mut o, "round trip p50, lockstep / omm-pingpong", "lockstep/round_trip", p50, res.p("pingpong").map(|p| p.p50), "≤ 1.3");
-    row(&mut o, "round trip p50, paced / omm-pingpong --period-us 1000", "paced/round_trip", p50, res.p("pingpong_1khz").map(|p| p.p50), "≤ 1.2");
-    row(&mut o, "wake-up p99 / cyclictest", "realtime/wake", p99, res.p("cyclictest").map(|p| p.p99), "≤ 1.2");
-    row(&mut o, "wake-up p99.9 / cyclictest", "realtime/wake", p999, res.p("cyclictest").map(|p| p.p999), "≤ 1.2");
-    row(&mut o, "wake-up p99 under load / cyclictest", "realtime-load/wake", p99, res.p("cyclictest_load").map(|p| p.p99), "≤ 1.2");
-    row(&mut o, "wake-up p99.9 under load / cyclictest", "realtime-load/wake", p999, res.p("cyclictest_load").map(|p| p.p999), "≤ 1.2");
+    row(
+        &mut o,
+        "round trip p50, lockstep / omm-pingpong",
+        "lockstep/round_trip",
+        p50,
+        res.p("pingpong").map(|p| p.p50),
+        "≤ 1.3",
+    );
+    row(
+        &mut o,
+        "round trip p50, paced / omm-pingpong --period-us 1000",
+        "paced/round_trip",
+        p50,
+        res.p("pingpong_1khz").map(|p| p.p50),
+        "≤ 1.2",
+    );
+    row(
+        &mut o,
+        "wake-up p99 / cyclictest",
+        "realtime/wake",
+        p99,
+        res.p("cyclictest").map(|p| p.p99),
+        "≤ 1.2",
+    );
+    row(
+        &mut o,
+        "wake-up p99.9 / cyclictest",
+        "realtime/wake",
+        p999,
+        res.p("cyclictest").map(|p| p.p999),
+        "≤ 1.2",
+    );
+    row(
+        &mut o,
+        "wake-up p99 under load / cyclictest",
+        "realtime-load/wake",
+        p99,
+        res.p("cyclictest_load").map(|p| p.p99),
+        "≤ 1.2",
+    );
+    row(
+        &mut o,
+        "wake-up p99.9 under load / cyclictest",
+        "realtime-load/wake",
+        p999,
+        res.p("cyclictest_load").map(|p| p.p999),
+        "≤ 1.2",
+    );
     o.push('\n');
     let _ = writeln!(o, "Controller read → publish (the `compute` histogram: the state read, checks, trajectory, law, up to the command's stamp), p50 minus the in-process law step:\n");
     let _ = writeln!(o, "| mode | {} |", names.join(" [µs] | ") + " [µs]");
@@ -886,7 +951,11 @@ fn markdown(plan: &Plan, res: &Results) -> String {
             let _ = write!(
                 line,
                 " {} |",
-                v.map_or("—".into(), |v| format!("{} ({} − law)", us(v), us(v.saturating_sub(law))))
+                v.map_or("—".into(), |v| format!(
+                    "{} ({} − law)",
+                    us(v),
+                    us(v.saturating_sub(law))
+                ))
             );
         }
         let _ = writeln!(o, "{line}");
@@ -895,13 +964,23 @@ fn markdown(plan: &Plan, res: &Results) -> String {
     // Stages.
     for n in &names {
         for k in ["realtime", "lockstep", "paced", "realtime-load"] {
-            for (side, st) in [("controller", &CONTROLLER_STAGES[..]), ("plant", &PLANT_STAGES[..])] {
+            for (side, st) in [
+                ("controller", &CONTROLLER_STAGES[..]),
+                ("plant", &PLANT_STAGES[..]),
+            ] {
                 if let Some(a) = res.stages.get(&format!("{n}/{k}/{side}")) {
                     if a.windows == 0 || a.means.is_empty() {
                         continue;
                     }
-                    let _ = writeln!(o, "## Stages: {n}, omm-{side}, {k} ({} window(s))\n", a.windows);
-                    o.push_str(&a.table(st, (side == "controller").then_some(("in-process law", law))));
+                    let _ = writeln!(
+                        o,
+                        "## Stages: {n}, omm-{side}, {k} ({} window(s))\n",
+                        a.windows
+                    );
+                    o.push_str(&a.table(
+                        st,
+                        (side == "controller").then_some(("in-process law", law)),
+                    ));
                     o.push('\n');
                 }
             }
