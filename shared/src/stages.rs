@@ -11,18 +11,35 @@
 //! * One value per stage per cycle: a stage that ran several times in a
 //!   cycle is added up, a stage that did not run records 0. So every
 //!   histogram has the same count and the stages' **means add up to the
-//!   mean of the cycle work** (exactly, but for the histograms' 0.1 %
-//!   quantisation); percentiles do not add up.
+//!   mean of the cycle work**. The means are exact (kept as sums beside
+//!   the histograms, whose percentiles are within 1 %); percentiles do
+//!   not add up.
 //! * The laps share their clock reads (one read per stage boundary), so the
 //!   timing costs one `CLOCK_MONOTONIC` read per stage (the timer floor,
 //!   ~30 ns) and one histogram record per stage.
 //! * The caller reads the clock: the loops pass the instants they read
 //!   anyway, and tests drive the timer with a fake clock.
 //!
+//! * The histograms are compact (1 ns ..= 10 ms, 2 significant digits:
+//!   18 KiB each instead of the 220 KiB of a `LatencyHistogram`), so the
+//!   lines a cycle records into stay in the caches; longer values are
+//!   recorded as 10 ms and counted ([`StageTimer::saturated`]).
+//!
 //! Real-time safe after [`StageTimer::new`]: the histograms are allocated
 //! there; `begin`, `lap`, `skip` and `end` only add and record.
 
-use crate::latency::{LatencyHistogram, Percentiles};
+/// Highest stage time tracked [ns] (10 ms); longer ones saturate to it.
+pub const STAGE_HIGHEST_NS: u64 = 10_000_000;
+/// Significant digits of the stage histograms (1 % resolution).
+pub const STAGE_SIGFIG: u8 = 2;
+
+fn stage_histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, STAGE_HIGHEST_NS, STAGE_SIGFIG)
+        .expect("constant histogram bounds are valid")
+}
+
+use crate::latency::{self, Percentiles};
+use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -31,8 +48,11 @@ use std::path::Path;
 #[derive(Debug, Clone)]
 pub struct StageTimer<const N: usize> {
     names: [&'static str; N],
-    hists: Box<[LatencyHistogram; N]>,
-    work: LatencyHistogram,
+    hists: Box<[Histogram<u64>; N]>,
+    work: Histogram<u64>,
+    saturated: u64,
+    sum_ns: [u128; N],
+    work_sum_ns: u128,
     cur: [u64; N],
     last_ns: u64,
     open: bool,
@@ -46,7 +66,8 @@ pub struct StageRow {
     /// Percentiles [ns] (p50 … max, count, mean rounded).
     #[serde(flatten)]
     pub p: Percentiles,
-    /// Exact mean [ns] (not rounded), so that the stages' means add up.
+    /// Exact mean [ns] (from the sum of the values, not the histogram),
+    /// so that the stages' means add up.
     pub mean_ns: f64,
 }
 
@@ -57,19 +78,24 @@ pub struct StageSummary {
     pub stages: Vec<StageRow>,
     /// The cycle's whole work: the sum of the stages of each cycle.
     pub work: StageRow,
-    /// Sum of the stages' means [ns] (equals `work.mean_ns` within the
-    /// histograms' quantisation).
+    /// Sum of the stages' means [ns] (equals `work.mean_ns` but for
+    /// floating-point rounding).
     pub sum_of_means_ns: f64,
+    /// Cycles whose work exceeded 10 ms (recorded as 10 ms).
+    pub saturated: u64,
 }
 
 impl<const N: usize> StageTimer<N> {
-    /// Allocates one histogram per stage and one for the work (≈ 220 KiB
+    /// Allocates one histogram per stage and one for the work (≈ 18 KiB
     /// each). Not real-time safe: call before the loop.
     pub fn new(names: [&'static str; N]) -> Self {
         Self {
             names,
-            hists: Box::new(std::array::from_fn(|_| LatencyHistogram::new())),
-            work: LatencyHistogram::new(),
+            hists: Box::new(std::array::from_fn(|_| stage_histogram())),
+            work: stage_histogram(),
+            saturated: 0,
+            sum_ns: [0; N],
+            work_sum_ns: 0,
             cur: [0; N],
             last_ns: 0,
             open: false,
@@ -129,12 +155,22 @@ impl<const N: usize> StageTimer<N> {
         }
         self.open = false;
         let mut work = 0;
-        for (h, &v) in self.hists.iter_mut().zip(self.cur.iter()) {
-            h.record(v);
+        for (i, (h, &v)) in self.hists.iter_mut().zip(self.cur.iter()).enumerate() {
+            h.saturating_record(v.min(STAGE_HIGHEST_NS));
+            self.sum_ns[i] += u128::from(v);
             work += v;
         }
-        self.work.record(work);
+        self.work_sum_ns += u128::from(work);
+        if work > STAGE_HIGHEST_NS {
+            self.saturated += 1;
+        }
+        self.work.saturating_record(work.min(STAGE_HIGHEST_NS));
         work
+    }
+
+    /// Cycles whose work exceeded [`STAGE_HIGHEST_NS`] (recorded as it).
+    pub fn saturated(&self) -> u64 {
+        self.saturated
     }
 
     /// This cycle's time so far in `stage` [ns].
@@ -148,12 +184,12 @@ impl<const N: usize> StageTimer<N> {
     }
 
     /// Stage `i`'s histogram.
-    pub fn stage(&self, i: usize) -> &LatencyHistogram {
+    pub fn stage(&self, i: usize) -> &Histogram<u64> {
         &self.hists[i]
     }
 
     /// The work histogram.
-    pub fn work(&self) -> &LatencyHistogram {
+    pub fn work(&self) -> &Histogram<u64> {
         &self.work
     }
 
@@ -164,26 +200,24 @@ impl<const N: usize> StageTimer<N> {
 
     /// The summary for `summary.json`. Not real-time safe.
     pub fn summary(&self) -> StageSummary {
-        let row = |name: &'static str, h: &LatencyHistogram| StageRow {
+        let row = |name: &'static str, h: &Histogram<u64>, sum: u128| StageRow {
             name,
-            p: h.percentiles(),
+            p: latency::percentiles(h),
             mean_ns: if h.is_empty() {
                 0.0
             } else {
-                h.histogram().mean()
+                sum as f64 / h.len() as f64
             },
         };
-        let stages: Vec<StageRow> = self
-            .names
-            .iter()
-            .zip(self.hists.iter())
-            .map(|(n, h)| row(n, h))
+        let stages: Vec<StageRow> = (0..N)
+            .map(|i| row(self.names[i], &self.hists[i], self.sum_ns[i]))
             .collect();
         let sum = stages.iter().map(|s| s.mean_ns).sum();
         StageSummary {
             stages,
-            work: row("work", &self.work),
+            work: row("work", &self.work, self.work_sum_ns),
             sum_of_means_ns: sum,
+            saturated: self.saturated,
         }
     }
 
@@ -198,7 +232,7 @@ impl<const N: usize> StageTimer<N> {
             .chain(std::iter::once((&"work", &self.work)));
         for (n, h) in all {
             let p = dir.join(format!("{prefix}{n}.hgrm"));
-            h.write_hgrm(&p)?;
+            latency::write_hgrm(h, &p)?;
             out.push(p.display().to_string());
         }
         Ok(out)

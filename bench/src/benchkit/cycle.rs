@@ -941,7 +941,7 @@ fn markdown(plan: &Plan, res: &Results) -> String {
         "≤ 1.2",
     );
     o.push('\n');
-    let _ = writeln!(o, "Controller read → publish (the `compute` histogram: the state read, checks, trajectory, law, up to the command's stamp), p50 minus the in-process law step:\n");
+    let _ = writeln!(o, "Controller read → publish (the `compute` histogram: the state read, checks, trajectory, law, up to the command's stamp), p50 minus the in-process law step. Note: builds before the stage timing started `compute` after the state read in paced and lockstep mode (only realtime included it); this build includes the read (the `receive` stage) in every mode, so in paced and lockstep \"after\" spans more code than \"before\" (compare \"after\" minus its `receive` stage mean).\n");
     let _ = writeln!(o, "| mode | {} |", names.join(" [µs] | ") + " [µs]");
     let _ = writeln!(o, "|---|{}", "---:|".repeat(names.len()));
     for k in ["realtime", "lockstep", "paced"] {
