@@ -5,7 +5,7 @@
 //! ```text
 //! omm-plant [--robot NAME] [--scenario paper|FILE] [--mode realtime|paced|lockstep]
 //!           [--duration S] [--out DIR] [--cpu N] [--priority P]
-//!           [--lockstep-timeout S] [--deadline-us US]
+//!           [--lockstep-timeout S] [--deadline-us US] [--helper-cpu N]
 //! ```
 //!
 //! `--duration` is simulated seconds in lockstep and wall seconds in

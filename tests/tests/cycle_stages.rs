@@ -111,7 +111,7 @@ fn check_compute(ctl: &Value, st: &Value, floor: f64) {
 }
 
 /// Every resident and locked KiB has an owner: the owners add up to
-/// `VmRSS`, and (when `mlockall` was granted) to `VmLck`.
+/// `VmRSS`, their mappings (when `mlockall` was granted) to `VmLck`.
 fn check_memory(ctl: &Value) {
     let m = &ctl["memory"];
     let owners = m["owners"]
@@ -128,12 +128,19 @@ fn check_memory(ctl: &Value) {
     let rss = m["rss_kb"].as_u64().unwrap() as f64;
     let vm_rss = m["vm_rss_kb"].as_u64().unwrap() as f64;
     assert!((rss - vm_rss).abs() <= 0.05 * vm_rss, "{m}");
+    // One malloc arena: no 64 MiB per-thread reserves.
+    let reserve = owners["heap_reserve"]["size_kb"].as_u64().unwrap();
+    assert!(reserve < 64 * 1024, "arena reserves of {reserve} KiB: {m}");
     if ctl["rt"]["memory_locked"]["granted"] == true {
-        let lck = m["locked_kb"].as_u64().unwrap() as f64;
+        // VmLck counts whole locked mappings; the owners' mappings cover it.
+        let mapped: u64 = owners
+            .values()
+            .map(|o| o["size_kb"].as_u64().unwrap())
+            .sum();
         let vm_lck = m["vm_lck_kb"].as_u64().unwrap() as f64;
         assert!(
-            (lck - vm_lck).abs() <= 0.05 * vm_lck,
-            "locked memory without an owner (resident owners {lck} KiB, VmLck {vm_lck} KiB): {m}"
+            (mapped as f64 - vm_lck).abs() <= 0.05 * vm_lck,
+            "locked memory without an owner (owners' mappings {mapped} KiB, VmLck {vm_lck} KiB): {m}"
         );
     }
 }
