@@ -498,14 +498,23 @@ fn loop_config(cfg: &ControllerConfig, settle_s: f64) -> LoopConfig {
         period_ns: cfg.period_ns,
         command_validity_ns: cfg.command_validity_ns(),
         lockstep_timeout_ns: cfg.lockstep_timeout_ms * 1_000_000,
-        // A snapshot every cycle; the telemetry thread publishes at status_rate_hz.
-        status_every: 1,
+        // The telemetry thread publishes the newest snapshot at
+        // status_rate_hz: a snapshot ten times per publication keeps it at
+        // most a tenth of its period old, without copying it every cycle.
+        status_every: status_every(cfg.status_rate_hz, cfg.period_ns),
         max_periods,
         alloc_warmup_cycles: cfg.alloc_warmup_cycles,
         log_every: cfg.log.every,
         log_rows,
         settle_s,
     }
+}
+
+/// Cycles between two status snapshots: ten per telemetry publication
+/// (at 10 Hz and 1 kHz: every 10th cycle), at least every cycle.
+fn status_every(rate_hz: f64, period_ns: u64) -> u32 {
+    let publication_ns = 1e9 / rate_hz.max(1e-3);
+    ((publication_ns / 10.0 / period_ns.max(1) as f64).floor() as u32).clamp(1, 10_000)
 }
 
 /// Switches the calling (loop) thread to real time — after every

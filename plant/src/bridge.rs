@@ -704,7 +704,13 @@ impl<B: Backend> Bridge<B> {
         if others() > 1 {
             return Err(BridgeError::PlantRunning(cfg.robot.clone()));
         }
-        let cmd_rx = cmd_ch.receiver()?;
+        // Realtime reads the newest command each tick and never waits on
+        // its events: no listener, so the controller's notify signals no one.
+        let cmd_rx = if cfg.mode == TimingMode::Realtime {
+            cmd_ch.polling_receiver()?
+        } else {
+            cmd_ch.receiver()?
+        };
         let alloc = LoopCounter::new(cfg.alloc_warmup_cycles);
         let cmd_gate = PeerGate::new(3 * cfg.period_ns);
         Ok(Self {
