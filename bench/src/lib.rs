@@ -3,8 +3,8 @@
 //! process type of `omm run`, `omm bench` and the integration tests.
 
 pub mod holds;
-pub mod perturb;
 pub mod ident;
+pub mod perturb;
 pub mod plot;
 pub mod procs;
 pub mod progress;

@@ -296,7 +296,10 @@ pub fn load(file: &Path) -> Result<Loaded, String> {
 /// Loads `file` and runs every row; returns the Markdown table.
 pub fn run(file: &Path) -> Result<String, String> {
     let Loaded {
-        sweep, jobs, labels, ..
+        sweep,
+        jobs,
+        labels,
+        ..
     } = load(file)?;
     let pb = crate::progress::line(
         jobs.len() as u64,

@@ -590,7 +590,9 @@ impl ControllerConfig {
     /// and paced mode, `lockstep_timeout_ms` in lockstep mode.
     pub fn state_timeout_ns(&self) -> u64 {
         match self.mode {
-            TimingMode::Realtime | TimingMode::Paced => u64::from(self.state_timeout_periods) * self.period_ns,
+            TimingMode::Realtime | TimingMode::Paced => {
+                u64::from(self.state_timeout_periods) * self.period_ns
+            }
             TimingMode::Lockstep => self.lockstep_timeout_ms * 1_000_000,
         }
     }

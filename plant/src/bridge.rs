@@ -310,7 +310,8 @@ impl BridgeConfig {
         let timing = |e: omm_shared::timing::TimingError| BridgeError::Config(e.to_string());
         omm_shared::timing::check_period_ns(self.period_ns).map_err(timing)?;
         if self.mode == TimingMode::Paced {
-            omm_shared::timing::check_deadline_ns(self.deadline_ns, self.period_ns).map_err(timing)?;
+            omm_shared::timing::check_deadline_ns(self.deadline_ns, self.period_ns)
+                .map_err(timing)?;
         }
         if self.lockstep_timeout_ns < 1_000 {
             return Err(BridgeError::Config(format!(

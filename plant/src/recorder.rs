@@ -7,7 +7,7 @@
 use crate::bridge::{Backend, Bridge};
 use omm_shared::abi::Command;
 use omm_shared::record::file::{
-    ReadInfo, RecoverReport, Recorder, RecorderTiming, RingSource, RunInfo,
+    ReadInfo, Recorder, RecorderTiming, RecoverReport, RingSource, RunInfo,
 };
 use omm_shared::record::ring::{RingError, RingReader, RingWriter};
 use omm_shared::record::toolkit::{self, check_program};

@@ -46,12 +46,12 @@ pub fn create_threadsafe_node(name: &str, cfg: &Config) -> Result<Node<IpcThread
         .map_err(|e| other(format!("creating node '{name}'"), e))
 }
 
-/// An iceoryx2 node (re-exported so that users of this module need no
-/// direct iceoryx2 dependency).
-pub use iceoryx2::prelude::Node;
 /// The clock of every `*_ns` ABI field; defined in [`crate::rt`] beside
 /// [`crate::rt::Pacer`], re-exported here for the ports' users.
 pub use crate::rt::monotonic_ns;
+/// An iceoryx2 node (re-exported so that users of this module need no
+/// direct iceoryx2 dependency).
+pub use iceoryx2::prelude::Node;
 
 type PubSubFactory<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Ipc, T, ()>;
 type EventFactory = iceoryx2::service::port_factory::event::PortFactory<Ipc>;

@@ -105,7 +105,9 @@ impl TimingError {
             Self::Deadline {
                 deadline_ns,
                 period_ns,
-            } => format!("= {deadline_ns} must be in {DEADLINE_NS_MIN}..{period_ns} (inside the period)"),
+            } => format!(
+                "= {deadline_ns} must be in {DEADLINE_NS_MIN}..{period_ns} (inside the period)"
+            ),
         }
     }
 }

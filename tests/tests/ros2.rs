@@ -560,7 +560,12 @@ fn a_joint_trajectory_moves_the_arm_bad_ones_are_refused_and_hold_is_reported() 
 fn the_conversion_follows_joint_trajectory_controller_and_omm_trajectory_send() {
     let py = ros2_python();
     let o = Command::new(py)
-        .arg(repo_root().join("examples").join("ros2").join("test_omm_ros2.py"))
+        .arg(
+            repo_root()
+                .join("examples")
+                .join("ros2")
+                .join("test_omm_ros2.py"),
+        )
         .output()
         .unwrap();
     assert!(
