@@ -88,11 +88,22 @@ fn now_secs() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
+/// Environment variable: `OMM_OUT_FORCE=1` acts as `--force` for every
+/// process that inherits it (a supervisor that restarts a process into the
+/// same `--out`; the integration tests, which restart plants and
+/// controllers into one folder).
+pub const FORCE_ENV: &str = "OMM_OUT_FORCE";
+
+/// True when [`FORCE_ENV`] is `1`.
+pub fn force_from_env() -> bool {
+    std::env::var_os(FORCE_ENV).is_some_and(|v| v == "1")
+}
+
 /// The run folder of `command`: `out` (given: empty, absent, or `force`)
 /// or a fresh `root/<command>/<timestamp>/` with its `latest` link. The
 /// folder exists when this returns.
 pub fn run_dir(command: &str, out: Option<&Path>, force: bool) -> Result<PathBuf, OutError> {
-    run_dir_in(Path::new(ROOT), command, out, force)
+    run_dir_in(Path::new(ROOT), command, out, force || force_from_env())
 }
 
 /// [`run_dir`] with another root than `out/` (tests).
@@ -150,6 +161,7 @@ fn link_latest(base: &Path, dir: &Path) {
 /// it holds files, unless `force`; created. A process started with `--out
 /// RUN_DIR` by `omm run` finds `RUN_DIR/<sub>/` absent and takes it.
 pub fn claim_sub(parent: &Path, sub: &str, force: bool) -> Result<PathBuf, OutError> {
+    let force = force || force_from_env();
     let dir = parent.join(sub);
     if !force && !is_empty_or_absent(&dir)? {
         return Err(OutError::NotEmpty(dir));

@@ -121,6 +121,9 @@ impl Isolation {
     pub fn command(&self, bin: &str) -> Command {
         let mut c = Command::new(bin_path(bin));
         c.env(omm_shared::ipc::PREFIX_ENV, &self.prefix);
+        // Tests restart processes into one folder (`tests/tests/newcomer.rs`
+        // removes it to test the refusal).
+        c.env(omm_shared::outdir::FORCE_ENV, "1");
         c
     }
 

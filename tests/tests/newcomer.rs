@@ -12,6 +12,7 @@ use std::time::Duration;
 
 fn omm(iso: &Isolation, args: &[&str], cwd: &Path) -> Output {
     let mut c = iso.command("omm");
+    c.env_remove(omm_shared::outdir::FORCE_ENV);
     c.args(args).current_dir(cwd);
     c.output().expect("omm")
 }
@@ -82,6 +83,7 @@ fn runs_get_fresh_folders_and_nothing_overwrites_a_run() {
 
     // A hand-started plant aimed at the first run's folder is refused.
     let mut p = iso.command("omm-plant");
+    p.env_remove(omm_shared::outdir::FORCE_ENV);
     p.args([
         "--robot",
         &iso.robot,
@@ -122,6 +124,7 @@ fn a_refused_second_run_leaves_the_first_runs_log_intact() {
     let iso = Isolation::new("refused");
     let cwd = temp_dir(&format!("refused-{}", iso.robot));
     let mut first = iso.command("omm");
+    first.env_remove(omm_shared::outdir::FORCE_ENV);
     first
         .args([
             "run",
@@ -200,6 +203,7 @@ fn kill_9_of_omm_run_leaves_no_omm_process() {
     let iso = Isolation::new("orphans");
     let cwd = temp_dir(&format!("orphans-{}", iso.robot));
     let mut c = iso.command("omm");
+    c.env_remove(omm_shared::outdir::FORCE_ENV);
     c.args([
         "run",
         "--mode",
