@@ -12,7 +12,7 @@ use omm_tests::{read_json, repo_root, temp_dir, Isolation, Spawned};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-const CONFIG: &str = "reference = \"trajectory\"\nstatus_rate_hz = 1000.0\n";
+const CONFIG: &str = "defaults = true\nreference = \"trajectory\"\nstatus_rate_hz = 1000.0\n";
 
 /// Runs plant + controller (AHC) in lockstep on `scenario` for `duration`
 /// seconds; with `traj`, the controller follows that file sent by
