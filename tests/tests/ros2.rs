@@ -106,7 +106,7 @@ fn ros_env(c: &mut Command, domain_id: u32) {
 
 /// Controller config: trajectories from the service, every state logged,
 /// and timeouts that ride out this VM's stalls (as in tests/tests/paced.rs).
-const CONFIG: &str = "reference = \"trajectory\"\nstate_timeout_periods = 50\n\
+const CONFIG: &str = "defaults = true\nreference = \"trajectory\"\nstate_timeout_periods = 50\n\
                       command_validity_periods = 50\n[log]\nevery = 1\n";
 
 /// `omm-plant` and `omm-controller` in paced mode; returns once the
