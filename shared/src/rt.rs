@@ -127,6 +127,9 @@ pub fn one_malloc_arena() {
     }
 }
 
+/// The CPUs the process could use before [`place_helpers`] narrowed them.
+static PROCESS_CPUS: std::sync::OnceLock<Vec<usize>> = std::sync::OnceLock::new();
+
 /// The CPUs the calling thread may run on.
 pub fn allowed_cpus() -> Vec<usize> {
     // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity
@@ -164,6 +167,9 @@ pub enum HelperCpus {
 pub fn place_helpers(helpers: HelperCpus) -> Step {
     const NAME: &str = "helper_cpus";
     let allowed = allowed_cpus();
+    // The loop thread pins itself later from the narrowed mask this call
+    // leaves; [`pin_to_cpu`] checks against the set the process had.
+    let _ = PROCESS_CPUS.set(allowed.clone());
     let cpus: Vec<usize> = match helpers {
         HelperCpus::Anywhere => return Step::not_requested(NAME, "anywhere"),
         HelperCpus::AllBut(c) => allowed.iter().copied().filter(|&x| x != c).collect(),
@@ -245,8 +251,15 @@ pub fn set_normal_priority() {
 /// Pins the calling thread to CPU `cpu` (`core_affinity`).
 pub fn pin_to_cpu(cpu: usize) -> Step {
     const NAME: &str = "cpu_affinity";
-    let Some(ids) = core_affinity::get_core_ids() else {
-        return Step::refused(NAME, "cannot read the CPUs available to this process");
+    // The process's CPUs as they were before [`place_helpers`] narrowed the
+    // calling thread's mask (which the loop thread inherits), else this
+    // thread's own.
+    let ids: Vec<core_affinity::CoreId> = match PROCESS_CPUS.get() {
+        Some(v) => v.iter().map(|&id| core_affinity::CoreId { id }).collect(),
+        None => match core_affinity::get_core_ids() {
+            Some(v) => v,
+            None => return Step::refused(NAME, "cannot read the CPUs available to this process"),
+        },
     };
     let Some(id) = ids.iter().copied().find(|c| c.id == cpu) else {
         let have: Vec<String> = ids.iter().map(|c| c.id.to_string()).collect();
