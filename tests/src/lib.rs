@@ -466,6 +466,33 @@ fn target_dir() -> PathBuf {
         .to_path_buf()
 }
 
+/// The python of the venv that `.ci/SCRIPT target/VENV` makes (or reuses),
+/// or `$ENV_VAR` when set: what [`python`] and the ROS 2 tests share.
+/// `Err` carries the script's output.
+pub fn venv_python(env_var: &str, script: &str, venv: &str) -> Result<PathBuf, String> {
+    if let Some(p) = std::env::var_os(env_var) {
+        return Ok(PathBuf::from(p));
+    }
+    let script = repo_root().join(".ci").join(script);
+    let venv = target_dir().join(venv);
+    let out = Command::new("bash")
+        .arg(&script)
+        .arg(&venv)
+        .output()
+        .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
+    if !out.status.success() {
+        return Err(format!(
+            "{} {} failed ({}):\n{}{}",
+            script.display(),
+            venv.display(),
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    Ok(venv.join("bin").join("python"))
+}
+
 /// The tests' venv python, with `iceoryx2==0.9.3` (the Python bridge) and
 /// `tests/requirements.txt` (the MCAP readers), made once per test binary
 /// by `.ci/python-venv.sh` (`target/python-venv`). Call it before any timed
@@ -474,29 +501,7 @@ fn target_dir() -> PathBuf {
 /// `OMM_PYTHON=/path/to/python` uses that interpreter instead.
 pub fn python() -> PathBuf {
     static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    let r = PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("OMM_PYTHON") {
-            return Ok(PathBuf::from(p));
-        }
-        let script = repo_root().join(".ci").join("python-venv.sh");
-        let venv = target_dir().join("python-venv");
-        let out = Command::new("bash")
-            .arg(&script)
-            .arg(&venv)
-            .output()
-            .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
-        if !out.status.success() {
-            return Err(format!(
-                "{} {} failed ({}):\n{}{}",
-                script.display(),
-                venv.display(),
-                out.status,
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ));
-        }
-        Ok(venv.join("bin").join("python"))
-    });
+    let r = PY.get_or_init(|| venv_python("OMM_PYTHON", "python-venv.sh", "python-venv"));
     match r {
         Ok(p) => p.clone(),
         Err(e) => panic!(

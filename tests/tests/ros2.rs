@@ -55,34 +55,8 @@ fn serial() -> MutexGuard<'static, ()> {
 /// The ROS 2 venv's python (`.ci/ros2-venv.sh target/ros2-venv`), made once.
 fn ros2_python() -> PathBuf {
     static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    let r = PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("OMM_ROS2_PYTHON") {
-            return Ok(PathBuf::from(p));
-        }
-        let target = bin_path("omm")
-            .parent()
-            .and_then(Path::parent)
-            .expect("target dir")
-            .to_path_buf();
-        let venv = target.join("ros2-venv");
-        let script = repo_root().join(".ci").join("ros2-venv.sh");
-        let out = Command::new("bash")
-            .arg(&script)
-            .arg(&venv)
-            .output()
-            .map_err(|e| format!("cannot run {}: {e}", script.display()))?;
-        if !out.status.success() {
-            return Err(format!(
-                "{} {} failed ({}):\n{}{}",
-                script.display(),
-                venv.display(),
-                out.status,
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ));
-        }
-        Ok(venv.join("bin").join("python"))
-    });
+    let r =
+        PY.get_or_init(|| omm_tests::venv_python("OMM_ROS2_PYTHON", "ros2-venv.sh", "ros2-venv"));
     match r {
         Ok(p) => p.clone(),
         Err(e) => panic!(
