@@ -271,20 +271,6 @@ fn finish(p: &mut Proc, timeout: Duration) -> Result<(), String> {
     }
 }
 
-fn stopped_ok(p: &mut Proc) -> Result<(), String> {
-    let s = p.stop();
-    if s.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{} failed ({}): {}",
-            p.name,
-            procs::describe(s),
-            p.tail()
-        ))
-    }
-}
-
 impl Plan {
     fn s(v: impl ToString) -> String {
         v.to_string()
@@ -425,7 +411,7 @@ impl Plan {
                     Some(self.window),
                 )?;
                 finish(&mut c, self.wd() + SLACK)?;
-                stopped_ok(&mut p)?;
+                procs::stopped_ok(&mut p)?;
                 let cdir = dir.join("controller");
                 let wake = read_controller(&cdir, "wake")?;
                 let mut out = vec![(if load { "wake_omm_load" } else { "wake_omm" }, wake)];
@@ -473,8 +459,8 @@ impl Plan {
                 let (mut p, mut c) = self.start_pair(dir, robot, "lockstep", None, None)?;
                 sleep_checked(self.wd(), &mut [&mut p, &mut c])?;
                 // The plant first: it measures the round trip.
-                stopped_ok(&mut p)?;
-                stopped_ok(&mut c)?;
+                procs::stopped_ok(&mut p)?;
+                procs::stopped_ok(&mut c)?;
                 Ok(vec![(
                     "round_trip_omm",
                     read_hgrm(&dir.join("plant").join("round_trip.hgrm"))?,
@@ -557,7 +543,7 @@ impl Plan {
         let (mut p, mut c) =
             self.start_pair(dir, robot, "paced", Some(seconds + 20.0), Some(seconds))?;
         finish(&mut c, Duration::from_secs_f64(seconds) + SLACK)?;
-        stopped_ok(&mut p)?;
+        procs::stopped_ok(&mut p)?;
         Ok((dir.join("controller"), dir.join("plant")))
     }
 
@@ -568,7 +554,7 @@ impl Plan {
         // Lockstep runs faster than real time; a minute per simulated
         // second is a generous bound for a loaded machine.
         finish(&mut c, Duration::from_secs_f64(seconds * 60.0) + SLACK)?;
-        stopped_ok(&mut p)?;
+        procs::stopped_ok(&mut p)?;
         Ok(dir.join("controller"))
     }
 }

@@ -272,6 +272,17 @@ pub fn on_path(name: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// Stops `p` (as [`Proc::stop`]); `Err` names it, how it ended and the tail
+/// of its output unless it ended successfully.
+pub fn stopped_ok(p: &mut Proc) -> Result<(), String> {
+    let s = p.stop();
+    if s.success() {
+        Ok(())
+    } else {
+        Err(format!("{} failed ({}): {}", p.name, describe(s), p.tail()))
+    }
+}
+
 /// A short description of an exit status.
 pub fn describe(s: ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;

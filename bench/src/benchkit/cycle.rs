@@ -445,7 +445,7 @@ impl Plan {
         )?;
         if timed {
             wait_ok(&mut c, Duration::from_secs_f64(self.window + 30.0))?;
-            stop_ok(&mut p)?;
+            procs::stopped_ok(&mut p)?;
         } else {
             let t0 = Instant::now();
             while t0.elapsed() < Duration::from_secs_f64(self.window) {
@@ -457,8 +457,8 @@ impl Plan {
                 }
                 std::thread::sleep(Duration::from_millis(10));
             }
-            stop_ok(&mut p)?;
-            stop_ok(&mut c)?;
+            procs::stopped_ok(&mut p)?;
+            procs::stopped_ok(&mut c)?;
         }
         // Only histograms and summaries are used.
         for side in ["controller", "plant"] {
@@ -533,20 +533,6 @@ fn wait_ok(p: &mut Proc, timeout: Duration) -> Result<(), String> {
             p.stop();
             Err(format!("{} did not finish in time", p.name))
         }
-    }
-}
-
-fn stop_ok(p: &mut Proc) -> Result<(), String> {
-    let s = p.stop();
-    if s.success() {
-        Ok(())
-    } else {
-        Err(format!(
-            "{} failed ({}): {}",
-            p.name,
-            procs::describe(s),
-            p.tail()
-        ))
     }
 }
 
